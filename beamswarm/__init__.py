@@ -1,0 +1,26 @@
+"""beamswarm: mean field theory checked against brute-force N-agent Monte Carlo.
+
+Public API
+----------
+LQModel, load_scenario, optical_beam_model
+    model description and scenario files
+solve, price_of_anarchy, METHODS, MeanFieldSolution, PriceOfAnarchy, limit_cost
+    mean field solvers
+AffinePolicy, build_policy, POLICIES
+    feedback policies
+"""
+
+from .errors import BeamswarmError, ModelError, ScenarioError, SimulationError, SolverError
+from .meanfield import METHODS, MeanFieldSolution, PriceOfAnarchy, price_of_anarchy, solve
+from .meanfield.policy_cost import limit_cost
+from .model import LQModel, Scenario, load_scenario, optical_beam_model
+from .policy import POLICIES, AffinePolicy, build_policy
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "LQModel", "Scenario", "load_scenario", "optical_beam_model",
+    "solve", "price_of_anarchy", "METHODS", "MeanFieldSolution", "PriceOfAnarchy", "limit_cost",
+    "AffinePolicy", "build_policy", "POLICIES",
+    "BeamswarmError", "ModelError", "ScenarioError", "SimulationError", "SolverError",
+]

@@ -1,0 +1,44 @@
+"""Command-line interface: ``beamswarm <command> ...``.
+
+Each command lives in its own module with ``register(subparsers)``, which adds its
+parser and sets ``func``. Every :class:`~beamswarm.errors.BeamswarmError` (and a
+missing file) becomes one line on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ..errors import BeamswarmError
+from . import solve as _solve
+
+_COMMANDS = [_solve]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="beamswarm",
+        description="Mean field theory checked against brute-force N-agent Monte Carlo.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for module in _COMMANDS:
+        module.register(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except BeamswarmError as exc:
+        print(f"beamswarm {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"beamswarm {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

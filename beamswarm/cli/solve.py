@@ -1,0 +1,66 @@
+"""``beamswarm solve SCENARIO``: the MFG and MFC solutions and the price of anarchy."""
+
+from __future__ import annotations
+
+from ..meanfield import DEFAULT_STEPS, METHODS, price_of_anarchy
+from ._common import dump_json, load, positive_int
+
+
+def register(sub):
+    p = sub.add_parser("solve", help="solve the mean field game and control problems; print the price of anarchy",
+                       description="Solve the MFG (Nash) and MFC (social optimum) of a scenario and report "
+                                   "J_MFG, J_MFC and PoA = J_MFG / J_MFC.")
+    p.add_argument("scenario", help="scenario TOML file, e.g. scenarios/paper.toml")
+    p.add_argument("--method", choices=METHODS, default="decoupling", help="solution method (default: decoupling)")
+    p.add_argument("--steps", type=positive_int, default=None,
+                   help=f"time grid intervals K (default: the scenario's [solver] steps, else {DEFAULT_STEPS})")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--plot", metavar="PATH", help="write eta/chi and iterate-difference curves to this PNG")
+    p.set_defaults(func=run)
+
+
+def _summary(sol):
+    return {
+        "J": sol.J, "J_parts": sol.J_parts, "iterations": sol.iterations, "residual": sol.residual,
+        "success": sol.success, "message": sol.message, "eta_T": sol.eta[-1], "chi_0": sol.chi[0],
+        "phi_0": sol.phi[0], "differences": sol.differences,
+    }
+
+
+def run(args) -> int:
+    scenario = load(args.scenario)
+    model = scenario.model
+    steps = args.steps or int(scenario.solver.get("steps", DEFAULT_STEPS))
+    poa = price_of_anarchy(model, method=args.method, steps=steps)
+    if args.plot:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        from ..plotting import plot_solve_report
+
+        fig = plot_solve_report(poa, state_names=model.state_names)
+        fig.savefig(args.plot, dpi=120)
+    if args.json:
+        out = {
+            "scenario": scenario.name, "method": args.method, "steps": steps,
+            "J_mfg": poa.J_mfg, "J_mfc": poa.J_mfc, "poa": poa.poa,
+            "blocks": [{"states": list(b["names"]), "J_mfg": b["J_mfg"], "J_mfc": b["J_mfc"], "poa": b["poa"]}
+                       for b in poa.blocks],
+            "mfg": _summary(poa.mfg), "mfc": _summary(poa.mfc),
+            "common_noise": model.has_common_noise,
+        }
+        print(dump_json(out))
+        return 0
+    print(f"scenario  {scenario.name}  ({args.scenario})")
+    print(f"method    {args.method}, {steps} steps, T = {model.T:g}")
+    for sol in (poa.mfg, poa.mfc):
+        parts = ", ".join(f"{k} {v:.6g}" for k, v in sol.J_parts.items())
+        print(f"J_{sol.concept:<4}    {sol.J:.10g}   ({parts}; {sol.iterations} iterations, residual {sol.residual:.2e})")
+    print(f"PoA       {poa.poa:.6f}")
+    for b in poa.blocks:
+        print(f"  block {'+'.join(b['names']):<14} J_mfg {b['J_mfg']:.8g}  J_mfc {b['J_mfc']:.8g}  PoA {b['poa']:.6f}")
+    if model.has_common_noise:
+        print("note      common noise: eta is E[mean state]; J includes the common-noise term under the measured-mean feedback")
+    if args.plot:
+        print(f"plot      {args.plot}")
+    return 0

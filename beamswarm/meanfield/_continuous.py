@@ -1,0 +1,157 @@
+"""Continuous-time mean field solution by decoupling (adaptive ODE integration).
+
+This is the reference every other method is checked against, and the source of the
+dense (any-time) gains that policies compile from.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from ..errors import SolverError
+from . import _equations as eq
+
+RTOL = 1e-11
+_BLOWUP = 1e12
+
+
+def _blowup_event(limit):
+    def event(t, y):
+        return limit - np.max(np.abs(y))
+
+    event.terminal = True
+    return event
+
+
+@dataclass(frozen=True)
+class DenseSolution:
+    """Dense continuous-time solution of one concept.
+
+    ``phi(t)``, ``K(t)`` (decoupling ``chi = K eta``), ``eta(t)`` and ``chi(t)`` accept a
+    scalar or an array of times. Payoff parts: ``mean_part``, ``idiosyncratic`` (noise and
+    initial spread), ``common`` (common-noise fluctuation of the mean under the
+    measured-mean feedback).
+    """
+
+    concept: str
+    backward: object
+    forward: object
+    n: int
+    zeta0_det: float
+    mean_part: float
+    idiosyncratic: float
+    common: float
+    nfev: int
+
+    @property
+    def J(self) -> float:
+        return self.mean_part + self.idiosyncratic + self.common
+
+    def _unpack(self, sol, t, start, count, shape):
+        t = np.asarray(t, dtype=float)
+        y = sol(np.atleast_1d(t))[start:start + count]
+        out = np.moveaxis(y, -1, 0).reshape((-1,) + shape)
+        return out[0] if t.ndim == 0 else out
+
+    def phi(self, t):
+        n = self.n
+        return self._unpack(self.backward, t, 0, n * n, (n, n))
+
+    def K(self, t):
+        n = self.n
+        return self._unpack(self.backward, t, n * n, n * n, (n, n))
+
+    def eta(self, t):
+        return self._unpack(self.forward, t, 0, self.n, (self.n,))
+
+    def chi(self, t):
+        t = np.asarray(t, dtype=float)
+        return np.einsum("...ij,...j->...i", self.K(t), self.eta(t))
+
+
+def _integrate(fun, t_span, y0, what, scale):
+    sol = solve_ivp(
+        fun, t_span, y0, method="DOP853", rtol=RTOL, atol=RTOL * scale,
+        dense_output=True, events=_blowup_event(_BLOWUP * scale),
+    )
+    if sol.status == 1 or not sol.success or not np.all(np.isfinite(sol.y)):
+        t_bad = sol.t[-1] if sol.t.size else t_span[0]
+        why = f"|y| > {_BLOWUP * scale:.3g}" if sol.status == 1 else sol.message
+        raise SolverError(
+            f"{what} blew up near t={t_bad:.6g} ({why}): it has no solution on [0, T]; "
+            f"shorten the horizon or weaken the mean field coupling"
+        )
+    return sol
+
+
+def solve_dense(model, concept: str) -> DenseSolution:
+    """Solve ``phi``, ``K`` backward, then ``eta`` and the payoff integrals forward."""
+    n, G = model.n, model.G
+    T = model.T
+    phiT = eq.riccati_terminal(model)
+    KT = eq.fb_terminal(model, concept)
+
+    def back(t, y):
+        phi = y[: n * n].reshape(n, n)
+        K = y[n * n:].reshape(n, n)
+        return -np.concatenate([eq.riccati_rhs(model, phi).ravel(), eq.decoupling_rhs(model, concept, phi, K).ravel()])
+
+    scale_b = max(1.0, float(np.max(np.abs(np.concatenate([phiT.ravel(), KT.ravel(), (model.Q + model.Qbar).ravel()])))))
+    bsol = _integrate(back, (T, 0.0), np.concatenate([phiT.ravel(), KT.ravel()]), f"{concept.upper()} Riccati equation", scale_b)
+    dense_b = bsol.sol
+
+    I = np.eye(n)
+    W_T = model.Q_T + (I - model.S_T).T @ model.Qbar_T @ (I - model.S_T)
+    Wm_fixed = model.Q + (I - model.S).T @ model.Qbar @ (I - model.S)
+    DD0 = model.D0 @ model.D0.T
+    rho = model.rho
+
+    def fwd(t, y):
+        yb = dense_b(t)
+        phi = yb[: n * n].reshape(n, n)
+        K = yb[n * n:].reshape(n, n)
+        eta = y[:n]
+        Pm = y[n + 2: n + 2 + n * n].reshape(n, n)
+        chi = K @ eta
+        F = model.A + model.Gamma - G @ (phi + K)
+        deta = F @ eta
+        didio = np.trace(rho @ phi)
+        dzeta = eq.zeta_rate_mfg(model, phi, eta, chi) if concept == "mfg" else 0.0
+        dPm = F @ Pm + Pm @ F.T + DD0
+        PK = phi + K
+        Wm = Wm_fixed + PK.T @ G @ PK
+        dcommon = 0.5 * np.sum(Wm * Pm)
+        return np.concatenate([deta, [didio, dzeta], dPm.ravel(), [dcommon]])
+
+    y0 = np.concatenate([model.x0, [0.0, 0.0], np.zeros(n * n), [0.0]])
+    scale_f = max(1.0, float(np.max(np.abs(model.x0))))
+    fsol = _integrate(fwd, (0.0, T), y0, f"{concept.upper()} mean equation", scale_f)
+    yT = fsol.y[:, -1]
+    eta_T = yT[:n]
+    Pm_T = yT[n + 2: n + 2 + n * n].reshape(n, n)
+    phi0 = dense_b(0.0)[: n * n].reshape(n, n)
+    K0 = dense_b(0.0)[n * n:].reshape(n, n)
+    chi0 = K0 @ model.x0
+    zeta0 = (eq.zeta_terminal_mfg(model, eta_T) + yT[n + 1]) if concept == "mfg" else 0.0
+    idio = 0.5 * np.sum(phi0 * model.Sigma0) + yT[n]
+    common = yT[-1] + 0.5 * np.sum(W_T * Pm_T)
+    mean_part = eq.mean_part_payoff(model, concept, phi0, chi0, zeta0)
+    return DenseSolution(
+        concept=concept, backward=dense_b, forward=fsol.sol, n=n, zeta0_det=float(zeta0),
+        mean_part=float(mean_part), idiosyncratic=float(idio), common=float(common),
+        nfev=int(bsol.nfev + fsol.nfev),
+    )
+
+
+@lru_cache(maxsize=64)
+def _cached(model_id, model, concept):
+    return solve_dense(model, concept)
+
+
+def dense(model, concept: str) -> DenseSolution:
+    """Cached :func:`solve_dense` (models are immutable, so caching by identity is safe)."""
+    return _cached(id(model), model, concept)

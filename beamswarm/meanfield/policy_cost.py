@@ -1,0 +1,64 @@
+"""Exact mean field limit cost of any affine policy, from its moment equations.
+
+In the limit N -> infinity the others' mean is the conditional mean ``m_t`` of the
+population given the common noise. Under ``u = -K x - L m - k``, split ``x = m + y``:
+
+.. math::
+
+    d\\mu = [(A - BK + \\Gamma - BL)\\mu - Bk] dt, \\qquad
+    \\dot P_y = (A-BK)P_y + P_y(A-BK)' + DD', \\quad P_y(0) = \\Sigma_0,
+
+    \\dot P_m = F P_m + P_m F' + D_0D_0', \\quad P_m(0) = 0, \\quad F = A - BK + \\Gamma - BL,
+
+with ``mu = E m``, ``P_y = Cov(y)`` and ``P_m = Cov(m)`` (``y`` and ``m`` are independent).
+The expected cost is a quadratic form in ``mu`` plus traces against ``P_y`` and ``P_m``.
+This is a second, independent route to the solvers' closed-form payoffs, and the judge
+of the social optimum (no Monte Carlo).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from ..errors import SolverError
+
+RTOL = 1e-11
+
+
+def limit_cost(model, policy) -> float:
+    """Per-agent expected cost ``J`` of ``policy`` in the mean field limit."""
+    n = model.n
+    A, B, Gam, R = model.A, model.B, model.Gamma, model.R
+    I = np.eye(n)
+    DD, DD0 = model.D @ model.D.T, model.D0 @ model.D0.T
+    Qb_dev = (I - model.S).T @ model.Qbar @ (I - model.S)
+    QbT_dev = (I - model.S_T).T @ model.Qbar_T @ (I - model.S_T)
+
+    def rhs(t, y):
+        K, L, k = (g[0] for g in policy.gains(np.array([t])))
+        mu = y[:n]
+        Py = y[n:n + n * n].reshape(n, n)
+        Pm = y[n + n * n:n + 2 * n * n].reshape(n, n)
+        Ay = A - B @ K
+        F = Ay + Gam - B @ L
+        KL = K + L
+        v = KL @ mu + k
+        cost = (mu @ (model.Q + Qb_dev) @ mu + v @ R @ v
+                + np.sum((model.Q + K.T @ R @ K + model.Qbar) * Py)
+                + np.sum((model.Q + KL.T @ R @ KL + Qb_dev) * Pm))
+        return np.concatenate([F @ mu - B @ k, (Ay @ Py + Py @ Ay.T + DD).ravel(),
+                               (F @ Pm + Pm @ F.T + DD0).ravel(), [0.5 * cost]])
+
+    y0 = np.concatenate([model.x0, model.Sigma0.ravel(), np.zeros(n * n), [0.0]])
+    scale = max(1.0, float(np.max(np.abs(model.x0))))
+    sol = solve_ivp(rhs, (0.0, model.T), y0, method="DOP853", rtol=RTOL, atol=RTOL * scale)
+    if not sol.success or not np.all(np.isfinite(sol.y[:, -1])):
+        raise SolverError(f"moment equations of policy '{policy.name}' failed: {sol.message}")
+    yT = sol.y[:, -1]
+    mu = yT[:n]
+    Py = yT[n:n + n * n].reshape(n, n)
+    Pm = yT[n + n * n:n + 2 * n * n].reshape(n, n)
+    terminal = (mu @ (model.Q_T + QbT_dev) @ mu + np.sum((model.Q_T + model.Qbar_T) * Py)
+                + np.sum((model.Q_T + QbT_dev) * Pm))
+    return float(yT[-1] + 0.5 * terminal)

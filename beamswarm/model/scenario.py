@@ -1,0 +1,317 @@
+"""Scenario files: a model, solver settings and simulation defaults in one TOML file.
+
+Layout (``?`` marks an optional key; ``D|rho`` means exactly one of the two)::
+
+    name = "paper"                # required
+    description = "..."           # ?
+    T = 1.0                       # required, the horizon
+
+    # exactly one of [optical] or [model]
+    [optical]                     # the optical beam builder, see beamswarm.model.optical
+    shared_los = false            # required: one LoS common to all agents?
+    divergence = 10.0             # required
+    [optical.pointing]            # A, B, Gamma, C, D|rho, state_names?
+    [optical.los]                 # A, C, Gamma? (default 0), D|rho, state_names?
+
+    [model]                       # the general form of beamswarm.model.LQModel
+    # A, B, Gamma, C, D|rho, divergence; D0|rho0? (default: no common noise),
+    # shared? (list of bool, one per state), state_names? (list of str)
+
+    [cost]                        # Q, Qbar, Q_T, Qbar_T, R; S?, S_T? (default identity);
+                                  # tracking_weight?, tracking_weight_T? (adds C'WC to Q, Q_T)
+    [initial]                     # x0; Sigma0? (default zero: deterministic start)
+    [solver]                      # ? steps? (int)
+    [run]                         # ? agents?, replicates?, steps? (positive int), seed? (int >= 0)
+
+A number may stand for a 1 x 1 matrix (``R = 130`` is ``R = [[130]]``), and a flat list for
+a column where one is expected (``B``, ``D``) or a row for ``C``. ``rho = 1/2 D D'`` is the
+noise intensity; ``D`` is recovered as its symmetric square root.
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import ModelError, ScenarioError
+from ._model import LQModel
+from .optical import (
+    LosBlock,
+    PointingBlock,
+    QuadraticCost,
+    _add_tracking_cost,
+    _matrix,
+    _square,
+    noise_loading,
+    optical_beam_model,
+)
+
+__all__ = ["Scenario", "load_scenario"]
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A model together with the settings to solve and simulate it.
+
+    Parameters
+    ----------
+    name, description : str
+        Labels; ``model.name`` is ``name``.
+    path : pathlib.Path or None
+        The file it was read from.
+    model : LQModel
+        The validated model.
+    solver : dict
+        Solver settings given in ``[solver]`` (``steps``); only the keys the file sets.
+    run : dict
+        Simulation defaults given in ``[run]`` (``agents``, ``replicates``, ``steps``,
+        ``seed``); only the keys the file sets.
+    """
+
+    name: str
+    description: str
+    path: Path | None
+    model: LQModel
+    solver: dict = field(default_factory=dict)
+    run: dict = field(default_factory=dict)
+
+    def __repr__(self) -> str:
+        return (f"Scenario(name={self.name!r}, path={str(self.path) if self.path else None!r}, "
+                f"n={self.model.n}, m={self.model.m}, T={self.model.T:g}, "
+                f"solver={self.solver}, run={self.run})")
+
+    __hash__ = object.__hash__
+
+
+# ---------------------------------------------------------------- key checking
+class _Table:
+    """One TOML table with its dotted path, for error messages naming ``table.key``."""
+
+    def __init__(self, file: str, path: str, data: Any):
+        self.file, self.path = file, path
+        if not isinstance(data, dict):
+            raise ScenarioError(f"{file}: key '{path}' must be a table ([{path}]), got {data!r}")
+        self.data = data
+
+    def full(self, key: str) -> str:
+        return f"{self.path}.{key}" if self.path else key
+
+    def error(self, key: str, what: str) -> ScenarioError:
+        return ScenarioError(f"{self.file}: key '{self.full(key)}': {what}")
+
+    def check_keys(self, required: tuple, optional: tuple = ()) -> None:
+        allowed = required + optional
+        for key in self.data:
+            if key not in allowed:
+                raise ScenarioError(f"{self.file}: unknown key '{self.full(key)}'; allowed: {', '.join(allowed)}")
+        for key in required:
+            if key not in self.data:
+                raise ScenarioError(f"{self.file}: missing required key '{self.full(key)}'")
+
+    def table(self, key: str) -> "_Table":
+        return _Table(self.file, self.full(key), self.data[key])
+
+    def one_of(self, a: str, b: str, *, required: bool) -> tuple:
+        """``(value of a, value of b)`` where at most (required: exactly) one is present."""
+        has_a, has_b = a in self.data, b in self.data
+        if has_a and has_b:
+            raise ScenarioError(f"{self.file}: give exactly one of '{self.full(a)}' or '{self.full(b)}', got both")
+        if required and not (has_a or has_b):
+            raise ScenarioError(f"{self.file}: missing required key '{self.full(a)}' (or '{self.full(b)}')")
+        return (self.matrix(a) if has_a else None), (self.matrix(b) if has_b else None)
+
+    # typed getters; a missing optional key gives None
+    def matrix(self, key: str):
+        if key not in self.data:
+            return None
+        value = self.data[key]
+        if not _is_numeric(value):
+            raise self.error(key, f"expected a number or a (nested) list of numbers, got {value!r}")
+        return [[value]] if not isinstance(value, list) else value
+
+    def number(self, key: str):
+        value = self.data.get(key)
+        if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float))):
+            raise self.error(key, f"expected a number, got {value!r}")
+        return value
+
+    def boolean(self, key: str):
+        value = self.data.get(key)
+        if value is not None and not isinstance(value, bool):
+            raise self.error(key, f"expected true or false, got {value!r}")
+        return value
+
+    def string(self, key: str):
+        value = self.data.get(key)
+        if value is not None and not isinstance(value, str):
+            raise self.error(key, f"expected a string, got {value!r}")
+        return value
+
+    def list_of(self, key: str, kind: type, what: str):
+        value = self.data.get(key)
+        if value is not None and not (isinstance(value, list) and all(isinstance(v, kind) for v in value)):
+            raise self.error(key, f"expected a list of {what}, got {value!r}")
+        return value
+
+    def integer(self, key: str, minimum: int):
+        value = self.data.get(key)
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < minimum):
+            raise self.error(key, f"expected an integer >= {minimum}, got {value!r}")
+        return value
+
+
+def _is_numeric(value: Any) -> bool:
+    if isinstance(value, list):
+        return all(_is_numeric(v) for v in value)
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+# ---------------------------------------------------------------- loading
+_TOP = ("name", "T", "cost", "initial")
+_TOP_OPTIONAL = ("description", "optical", "model", "solver", "run")
+_COST = ("Q", "Qbar", "Q_T", "Qbar_T", "R")
+_COST_OPTIONAL = ("S", "S_T", "tracking_weight", "tracking_weight_T")
+_RUN = ("agents", "replicates", "steps", "seed")
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The TOML file (layout in the module docstring).
+
+    Returns
+    -------
+    Scenario
+        With a validated :class:`LQModel`.
+
+    Raises
+    ------
+    ScenarioError
+        If the file is missing or unreadable, is not valid TOML, or has an unknown or
+        missing key or a value of the wrong type; the message names the key with its
+        table path (``cost.R``).
+    ModelError
+        If the values do not make a valid model (wrong shape, not finite, R not positive
+        definite, ...); the message starts with the file path and names the field.
+    """
+    path = Path(path)
+    file = str(path)
+    try:
+        with path.open("rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError:
+        raise ScenarioError(f"scenario file not found: {file}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{file}: invalid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{file}: invalid TOML: not UTF-8 text ({exc.reason})") from None
+    except OSError as exc:
+        raise ScenarioError(f"cannot read scenario file {file}: {exc.strerror or exc}") from None
+
+    top = _Table(file, "", data)
+    top.check_keys(_TOP, _TOP_OPTIONAL)
+    if ("optical" in data) == ("model" in data):
+        got = "both" if "optical" in data else "neither"
+        raise ScenarioError(f"{file}: give exactly one of the tables [optical] or [model], got {got}")
+    name = top.string("name")
+    description = top.string("description") or ""
+    T = top.number("T")
+
+    cost = top.table("cost")
+    cost.check_keys(_COST, _COST_OPTIONAL)
+    initial = top.table("initial")
+    initial.check_keys(("x0",), ("Sigma0",))
+    x0, Sigma0 = initial.matrix("x0"), initial.matrix("Sigma0")
+
+    try:
+        if "optical" in data:
+            model = _optical(top.table("optical"), cost, name=name, T=T, x0=x0, Sigma0=Sigma0)
+        else:
+            model = _general(top.table("model"), cost, name=name, T=T, x0=x0, Sigma0=Sigma0)
+    except ModelError as exc:
+        raise ModelError(f"{file}: {exc}") from exc
+
+    solver, run = {}, {}
+    if "solver" in data:
+        table = top.table("solver")
+        table.check_keys((), ("steps",))
+        solver = {"steps": table.integer("steps", 1)} if "steps" in table.data else {}
+    if "run" in data:
+        table = top.table("run")
+        table.check_keys((), _RUN)
+        run = {key: table.integer(key, 0 if key == "seed" else 1) for key in _RUN if key in table.data}
+    return Scenario(name=name, description=description, path=path, model=model, solver=solver, run=run)
+
+
+def _cost_block(cost: _Table) -> QuadraticCost:
+    return QuadraticCost(**{key: cost.matrix(key) for key in _COST + ("S", "S_T")})
+
+
+def _optical(opt: _Table, cost: _Table, **common) -> LQModel:
+    opt.check_keys(("shared_los", "divergence", "pointing", "los"))
+    pt = opt.table("pointing")
+    pt.check_keys(("A", "B", "Gamma", "C"), ("D", "rho", "state_names"))
+    D_p, rho_p = pt.one_of("D", "rho", required=True)
+    ls = opt.table("los")
+    ls.check_keys(("A", "C"), ("Gamma", "D", "rho", "state_names"))
+    D_l, rho_l = ls.one_of("D", "rho", required=True)
+    pointing = PointingBlock(A=pt.matrix("A"), B=pt.matrix("B"), Gamma=pt.matrix("Gamma"), C=pt.matrix("C"),
+                             D=D_p, rho=rho_p, state_names=tuple(pt.list_of("state_names", str, "strings") or ()))
+    los = LosBlock(A=ls.matrix("A"), C=ls.matrix("C"), Gamma=ls.matrix("Gamma"),
+                   D=D_l, rho=rho_l, state_names=tuple(ls.list_of("state_names", str, "strings") or ()))
+    return optical_beam_model(
+        pointing=pointing,
+        los=los,
+        cost=_cost_block(cost),
+        tracking_weight=cost.matrix("tracking_weight"),
+        tracking_weight_T=cost.matrix("tracking_weight_T"),
+        shared_los=opt.boolean("shared_los"),
+        divergence=opt.number("divergence"),
+        **common,
+    )
+
+
+def _general(mod: _Table, cost: _Table, *, name, T, x0, Sigma0) -> LQModel:
+    mod.check_keys(("A", "B", "Gamma", "C", "divergence"), ("D", "rho", "D0", "rho0", "shared", "state_names"))
+    D, rho = mod.one_of("D", "rho", required=True)
+    D0, rho0 = mod.one_of("D0", "rho0", required=False)
+    A = _square("A", mod.matrix("A"))
+    n = A.shape[0]
+    D = _matrix("D", D, rows=n) if rho is None else noise_loading(_square("rho", rho, n), name="rho")
+    if rho0 is not None:
+        D0 = noise_loading(_square("rho0", rho0, n), name="rho0")
+    elif D0 is not None:
+        D0 = _matrix("D0", D0, rows=n)
+    C = _matrix("C", mod.matrix("C"), cols=n, vector="row")
+    w = {key: cost.matrix(key) for key in _COST + ("S", "S_T")}
+    eye = np.eye(n)
+    return LQModel(
+        A=A,
+        B=mod.matrix("B"),
+        Gamma=mod.matrix("Gamma"),
+        D=D,
+        D0=np.zeros((n, 0)) if D0 is None else D0,
+        Q=_add_tracking_cost(_square("Q", w["Q"], n), C, cost.matrix("tracking_weight"), name="tracking_weight"),
+        Qbar=w["Qbar"],
+        Q_T=_add_tracking_cost(_square("Q_T", w["Q_T"], n), C, cost.matrix("tracking_weight_T"),
+                               name="tracking_weight_T"),
+        Qbar_T=w["Qbar_T"],
+        R=w["R"],
+        S=eye if w["S"] is None else w["S"],
+        S_T=eye if w["S_T"] is None else w["S_T"],
+        x0=x0,
+        Sigma0=np.zeros((n, n)) if Sigma0 is None else Sigma0,
+        T=T,
+        C=C,
+        divergence=mod.number("divergence"),
+        shared=tuple(mod.list_of("shared", bool, "booleans") or ()),
+        name=name,
+        state_names=tuple(mod.list_of("state_names", str, "strings") or ()),
+    )

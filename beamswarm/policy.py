@@ -1,0 +1,136 @@
+"""Affine feedback policies, the common language of the engine and the exact theory.
+
+Every policy is compiled to
+
+.. math::  u^k_t = -K_t x^k_t - L_t \\bar x^{-k}_t - k_t,
+
+with gains that are functions of time. The mean field policies come from the dense
+decoupling solution of :mod:`beamswarm.meanfield`:
+
+``mfg``
+    the paper's decentralized feedback ``u = -R^{-1}B'(phi x + chi_t)`` with the
+    deterministic offset ``chi_t = K_t eta_t`` (``L = 0``);
+``mfg-feedback``
+    ``u = -R^{-1}B'(phi x + K_t xbar^{-k})``: the offset computed from the measured mean of
+    the others, which is the equilibrium feedback when there is common noise;
+``mfc``
+    the social optimum with the deterministic mean, ``u = -R^{-1}B'(phi x + chi_t)``,
+    ``chi = (Pi - phi) eta``;
+``mfc-feedback``
+    the social optimum with the measured mean, ``u = -R^{-1}B'(phi (x - xbar) + Pi xbar)``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from .errors import ModelError
+
+POLICIES = ("mfg", "mfg-feedback", "mfc", "mfc-feedback")
+
+
+@dataclass(frozen=True)
+class AffinePolicy:
+    """``u = -K(t) x - L(t) xbar^{-k} - k(t)``.
+
+    Parameters
+    ----------
+    name : str
+        Label.
+    gains : callable
+        ``gains(t)`` with ``t`` a 1-D array of times returns ``(K, L, k)`` of shapes
+        ``(len(t), m, n)``, ``(len(t), m, n)`` and ``(len(t), m)``.
+    m, n : int
+        Control and state dimensions.
+    """
+
+    name: str
+    gains: Callable
+    m: int
+    n: int
+
+    def sample(self, times) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Gains on a time grid, as contiguous float arrays."""
+        t = np.atleast_1d(np.asarray(times, dtype=float))
+        K, L, k = self.gains(t)
+        K = np.ascontiguousarray(np.broadcast_to(K, (t.size, self.m, self.n)), dtype=float)
+        L = np.ascontiguousarray(np.broadcast_to(L, (t.size, self.m, self.n)), dtype=float)
+        k = np.ascontiguousarray(np.broadcast_to(k, (t.size, self.m)), dtype=float)
+        for name, arr in (("K", K), ("L", L), ("k", k)):
+            if not np.all(np.isfinite(arr)):
+                raise ModelError(f"policy '{self.name}': gain {name} is not finite on the time grid")
+        return K, L, k
+
+    @classmethod
+    def constant(cls, K, L=None, k=None, *, name: str = "constant") -> "AffinePolicy":
+        """A time-invariant affine feedback."""
+        K = np.atleast_2d(np.asarray(K, dtype=float))
+        m, n = K.shape
+        L = np.zeros((m, n)) if L is None else np.asarray(L, dtype=float).reshape(m, n)
+        k = np.zeros(m) if k is None else np.asarray(k, dtype=float).reshape(m)
+
+        def gains(t):
+            s = t.size
+            return (np.broadcast_to(K, (s, m, n)), np.broadcast_to(L, (s, m, n)), np.broadcast_to(k, (s, m)))
+
+        return cls(name=name, gains=gains, m=m, n=n)
+
+    @classmethod
+    def from_grid(cls, times, K, L, k, *, name: str = "user") -> "AffinePolicy":
+        """Gains given on a grid, linearly interpolated in between."""
+        times = np.asarray(times, dtype=float)
+        K = np.asarray(K, dtype=float)
+        L = np.asarray(L, dtype=float)
+        k = np.asarray(k, dtype=float)
+        s, m, n = K.shape
+        if times.shape != (s,) or L.shape != (s, m, n) or k.shape != (s, m):
+            raise ModelError(f"policy '{name}': expected times ({s},), K and L ({s}, m, n), k ({s}, m)")
+
+        def interp(t, arr):
+            flat = arr.reshape(s, -1)
+            out = np.stack([np.interp(t, times, flat[:, j]) for j in range(flat.shape[1])], axis=-1)
+            return out.reshape((t.size,) + arr.shape[1:])
+
+        return cls(name=name, gains=lambda t: (interp(t, K), interp(t, L), interp(t, k)), m=m, n=n)
+
+    def shifted(self, dK=None, dL=None, dk=None, *, name: str | None = None) -> "AffinePolicy":
+        """This policy plus constant perturbations of its gains (for optimality checks)."""
+        m, n = self.m, self.n
+        dK = np.zeros((m, n)) if dK is None else np.asarray(dK, dtype=float).reshape(m, n)
+        dL = np.zeros((m, n)) if dL is None else np.asarray(dL, dtype=float).reshape(m, n)
+        dk = np.zeros(m) if dk is None else np.asarray(dk, dtype=float).reshape(m)
+        base = self.gains
+
+        def gains(t):
+            K, L, k = base(t)
+            return K + dK, L + dL, k + dk
+
+        return AffinePolicy(name=name or f"{self.name}+perturbation", gains=gains, m=m, n=n)
+
+
+def build_policy(model, name: str) -> AffinePolicy:
+    """The named mean field policy of ``model`` (one of :data:`POLICIES`)."""
+    from .meanfield._continuous import dense
+
+    if name not in POLICIES:
+        raise ModelError(f"policy: expected one of {', '.join(POLICIES)}, got {name!r}")
+    concept = "mfg" if name.startswith("mfg") else "mfc"
+    sol = dense(model, concept)
+    Rinv_Bt = np.linalg.solve(model.R, model.B.T)
+    measured = name.endswith("feedback")
+
+    def gains(t):
+        phi = sol.phi(t)
+        Kx = Rinv_Bt @ phi
+        if measured:
+            L = Rinv_Bt @ sol.K(t)
+            k = np.zeros((t.size, model.m))
+        else:
+            L = np.zeros_like(Kx)
+            k = np.einsum("ij,sj->si", Rinv_Bt, sol.chi(t))
+        return Kx, L, k
+
+    return AffinePolicy(name=name, gains=gains, m=model.m, n=model.n)
