@@ -66,14 +66,16 @@ def riccati_residual(model, h, phi) -> float:
 
 
 # --------------------------------------------------------------------- direct
-def fb_matrix(model, concept, h, phi):
+def fb_matrix(model, concept, h, phi, coefficients=None):
     """Sparse matrix and right side of the discrete FB system, unknowns per node ``[eta_i, chi_i]``.
 
     This is the paper's ``[eta; chi] = Sigma [eta; chi] + Pi`` written as ``(I - Sigma) z = Pi``.
+    ``coefficients=(a, b, M)`` overrides the concept's stacks (used to solve the paper's
+    equations as printed, for comparison).
     """
     n = model.n
     Kp1 = phi.shape[0]
-    a, b, M = coefficient_stacks(model, concept, phi)
+    a, b, M = coefficient_stacks(model, concept, phi) if coefficients is None else coefficients
     G = model.G
     I = np.eye(n)
     rows, cols, vals = [], [], []
@@ -110,9 +112,9 @@ def fb_matrix(model, concept, h, phi):
     return mat, rhs
 
 
-def solve_direct(model, concept, h, phi):
+def solve_direct(model, concept, h, phi, coefficients=None):
     """One sparse LU solve of the discrete FB system."""
-    mat, rhs = fb_matrix(model, concept, h, phi)
+    mat, rhs = fb_matrix(model, concept, h, phi, coefficients)
     z = spla.spsolve(mat, rhs)
     if not np.all(np.isfinite(z)):
         raise SolverError(f"{concept.upper()} direct solve: the discrete forward-backward system is singular")

@@ -1,0 +1,26 @@
+"""Smoke runs of the analysis scripts at a tiny size, headless."""
+
+import runpy
+import sys
+
+import pytest
+
+
+def run_script(root, name, *args):
+    argv = sys.argv
+    sys.argv = [name, *map(str, args)]
+    try:
+        with pytest.raises(SystemExit) as exc:
+            runpy.run_path(str(root / "analysis" / name), run_name="__main__")
+        assert exc.value.code == 0
+    finally:
+        sys.argv = argv
+
+
+def test_reproduce_paper_smoke(root, tmp_path, capsys):
+    run_script(root, "reproduce_paper.py", root / "scenarios" / "paper.toml", tmp_path, "--steps", "100")
+    for f in ("fig4_mfc_fixed_point_x1.png", "fig5_mfc_fixed_point_x2.png", "fig6_mfg_newton_x1.png",
+              "fig7_mfg_newton_x2.png", "report.md", "table1.csv"):
+        assert (tmp_path / f).stat().st_size > 0, f
+    report = (tmp_path / "report.md").read_text()
+    assert "1.0921" in report and "Table I" in report
