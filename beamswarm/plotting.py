@@ -62,3 +62,172 @@ def plot_solve_report(poa, *, state_names=None):
     fig.suptitle(f"J_MFG = {poa.J_mfg:.6g}, J_MFC = {poa.J_mfc:.6g}, PoA = {poa.poa:.6f}")
     fig.tight_layout()
     return fig
+
+
+# ---------------------------------------------------------------------- sweeps
+def _ci(table, col, level=0.95):
+    from .sweep.stats import z_quantile
+
+    return z_quantile(level) * table[col]
+
+
+def plot_cost_vs_n(table, ax=None, *, level=0.95):
+    """Monte Carlo cost per agent with its CI band, the exact finite-N costs and the mean field value."""
+    plt = _plt()
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6.5, 4.2))
+    N = table["N"]
+    h = _ci(table, "cost_stderr", level)
+    ax.fill_between(N, table["cost_mean"] - h, table["cost_mean"] + h, alpha=0.25, label=f"Monte Carlo {level:.0%} CI")
+    ax.plot(N, table["cost_mean"], "o", ms=4, label="Monte Carlo mean")
+    ax.plot(N, table["cost_exact_discrete"], "-", label="exact E[estimator] at this dt")
+    ax.plot(N, table["cost_exact_finite_n"], "--", label="exact J^N (continuous time)")
+    ax.axhline(table["cost_mean_field"].iloc[0], color="k", lw=0.8, ls=":", label="mean field J^inf")
+    ax.set_xscale("log")
+    ax.set_xlabel("number of agents N")
+    ax.set_ylabel("expected cost per agent [cost units]")
+    ax.set_title(f"Cost vs N ({table['policy'].iloc[0]}, {int(table['replicates'].iloc[0])} replicates)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    return ax
+
+
+def plot_gap_vs_n(table, ax=None, *, level=0.95):
+    """|J^N - J^inf| on log-log axes: variance-reduced estimates with CIs, exact gaps, fitted slope, 1/N."""
+    from .sweep.stats import fit_power_law
+
+    plt = _plt()
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6.5, 4.2))
+    N = table["N"].to_numpy(dtype=float)
+    g, se = table["gap_mean"].to_numpy(), table["gap_stderr"].to_numpy()
+    h = _ci(table, "gap_stderr", level).to_numpy()
+    ax.errorbar(N, np.abs(g), yerr=np.minimum(h, 0.999 * np.abs(g)), fmt="o", ms=4, capsize=3,
+                label=f"Monte Carlo (coupled, control variate), {level:.0%} CI")
+    ax.plot(N, np.abs(table["gap_exact"]), "-", label="exact gap at this dt")
+    if len(N) >= 3 and np.all(np.abs(g) > h):
+        fit = fit_power_law(N, g, se, level=level)
+        lo, hi = fit.slope_ci
+        ax.plot(N, fit.predict(N), ":", color="C3",
+                label=f"fit: slope {fit.slope:.3f} [{lo:.3f}, {hi:.3f}]")
+    ref = np.abs(table["gap_exact"].iloc[0]) * N[0] / N
+    ax.plot(N, ref, color="gray", lw=0.8, ls="--", label="1/N reference")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("number of agents N")
+    ax.set_ylabel("|J^N - J^inf| [cost units]")
+    ax.set_title("Finite-N cost gap")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    return ax
+
+
+def plot_exploitability_vs_n(table, ax=None):
+    """Exact epsilon-Nash exploitability eps_N (what one agent gains by best responding)."""
+    from .sweep.stats import fit_power_law
+
+    plt = _plt()
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6.5, 4.2))
+    N = table["N"].to_numpy(dtype=float)
+    eps = table["exploitability"].to_numpy()
+    ok = np.isfinite(eps) & (eps > 0)
+    if ok.any():
+        ax.loglog(N[ok], eps[ok], "o-", ms=4, label="exact eps_N")
+        if ok.sum() >= 3:
+            fit = fit_power_law(N[ok], eps[ok])
+            ax.plot(N[ok], fit.predict(N[ok]), ":", label=f"fit: slope {fit.slope:.3f}")
+        ax.legend(fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "no exploitability\n(not an MFG policy)", ha="center", va="center", transform=ax.transAxes)
+    ax.set_xlabel("number of agents N")
+    ax.set_ylabel("eps_N = J^N(policy) - J^N(best response) [cost units]")
+    ax.set_title("Exploitability of the mean field strategy")
+    ax.grid(True, which="both", alpha=0.3)
+    return ax
+
+
+def plot_chaos_vs_n(table, ax=None, *, level=0.95):
+    """Propagation of chaos: E|x_T^k - twin_T^k|^2 against N, with a 1/N reference."""
+    plt = _plt()
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6.5, 4.2))
+    N = table["N"].to_numpy(dtype=float)
+    c = table["chaos"].to_numpy()
+    h = _ci(table, "chaos_stderr", level).to_numpy()
+    ax.errorbar(N, c, yerr=np.minimum(h, 0.999 * c), fmt="o-", ms=4, capsize=3, label=f"Monte Carlo, {level:.0%} CI")
+    ax.plot(N, c[0] * N[0] / N, color="gray", lw=0.8, ls="--", label="1/N reference")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("number of agents N")
+    ax.set_ylabel("E|x_T - twin_T|^2 [state units^2]")
+    ax.set_title("Propagation of chaos (synchronous coupling)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8)
+    return ax
+
+
+def plot_mean_over_time(times, mean_avg, mean_second, eta, *, n_agents, replicates, state_names, ax=None):
+    """Empirical mean over agents against eta: replicate average, its CI, and the 95% spread of xbar_t."""
+    plt = _plt()
+    n = mean_avg.shape[1]
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6.5, 4.2))
+    var = np.maximum(np.einsum("sii->si", mean_second) - mean_avg**2, 0.0)
+    for i in range(n):
+        line, = ax.plot(times, mean_avg[:, i], label=f"mean of xbar[{state_names[i]}]")
+        sd = np.sqrt(var[:, i])
+        ax.fill_between(times, mean_avg[:, i] - 1.96 * sd, mean_avg[:, i] + 1.96 * sd, color=line.get_color(),
+                        alpha=0.2, label=f"95% spread of xbar[{state_names[i]}]")
+        ax.plot(times, eta[:, i], "k--", lw=0.8, label="eta (mean field)" if i == 0 else None)
+    ax.set_xlabel("time t [s]")
+    ax.set_ylabel("empirical mean state [state units]")
+    ax.set_title(f"Empirical mean over agents, N = {n_agents}, {replicates} replicates")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7)
+    return ax
+
+
+def plot_sweep_folder(out, *, prefix=""):
+    """Write the sweep figures of folder ``out`` as PNGs; returns their paths."""
+    from pathlib import Path
+
+    from .sweep.run import load_sweep
+
+    out = Path(out)
+    table = load_sweep(out)
+    plt = _plt()
+    paths = []
+    for name, fn in (("cost_vs_N", plot_cost_vs_n), ("gap_vs_N", plot_gap_vs_n),
+                     ("exploitability_vs_N", plot_exploitability_vs_n), ("chaos_vs_N", plot_chaos_vs_n)):
+        fig, ax = plt.subplots(figsize=(6.5, 4.2))
+        fn(table, ax)
+        fig.tight_layout()
+        path = out / f"{prefix}{name}.png"
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+        paths.append(path)
+    import json
+
+    spec = json.loads((out / "sweep.json").read_text())
+    N_min = int(table["N"].min()) if len(table) else None   # the smallest N shows the fluctuations best
+    if N_min is not None:
+        files = sorted((out / "points").glob(f"N{N_min:07d}_b*.npz"))
+        data = [dict(np.load(f)) for f in files]
+        R = np.array([d["cost"].size for d in data], dtype=float)
+        mean_avg = sum(d["mean_avg"] * r for d, r in zip(data, R)) / R.sum()
+        mean_second = sum(d["mean_second"] * r for d, r in zip(data, R)) / R.sum()
+        from .exact import exact_cost
+        from .model import load_scenario
+
+        model = load_scenario(spec["scenario"]).model
+        eta = exact_cost(model, spec["policy"], n_agents=float("inf"), steps=spec["steps"]).eta
+        fig, ax = plt.subplots(figsize=(6.5, 4.2))
+        plot_mean_over_time(data[0]["save_times"], mean_avg, mean_second, eta, n_agents=N_min,
+                            replicates=int(R.sum()), state_names=model.state_names, ax=ax)
+        fig.tight_layout()
+        path = out / f"{prefix}mean_over_time.png"
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+        paths.append(path)
+    return paths

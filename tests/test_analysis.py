@@ -24,3 +24,10 @@ def test_reproduce_paper_smoke(root, tmp_path, capsys):
         assert (tmp_path / f).stat().st_size > 0, f
     report = (tmp_path / "report.md").read_text()
     assert "1.0921" in report and "Table I" in report
+
+
+def test_convergence_study_smoke(root, tmp_path, capsys):
+    run_script(root, "convergence_study.py", root / "scenarios" / "consensus.toml", tmp_path,
+               "--agents", "2,4,8", "--replicates", "20", "--steps", "10")
+    report = (tmp_path / "report.md").read_text()
+    assert "joint test" in report and (tmp_path / "gap_vs_N.png").exists()

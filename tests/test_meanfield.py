@@ -98,12 +98,16 @@ def test_scalar_riccati_closed_form_time_varying():
 # ------------------------------------------------------------ four methods
 @pytest.fixture(scope="module")
 def all_solutions():
+    """Every scenario, concept and method on the scenario's default grid ([solver] steps)."""
+    from beamswarm.model import load_scenario
+
     out = {}
-    for name in SCENARIO_NAMES:
-        model = scenario_model(name)
+    for path in SCENARIOS:
+        sc = load_scenario(path)
+        steps = sc.solver.get("steps")
         for concept in ("mfg", "mfc"):
             for method in METHODS:
-                out[name, concept, method] = solve(model, concept=concept, method=method)
+                out[path.stem, concept, method] = solve(sc.model, concept=concept, method=method, steps=steps)
     return out
 
 

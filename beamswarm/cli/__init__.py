@@ -11,9 +11,12 @@ import argparse
 import sys
 
 from ..errors import BeamswarmError
+from . import bench as _bench
+from . import simulate as _simulate
 from . import solve as _solve
+from . import sweep as _sweep
 
-_COMMANDS = [_solve]
+_COMMANDS = [_solve, _simulate, _sweep, _bench]
 
 
 def build_parser() -> argparse.ArgumentParser:

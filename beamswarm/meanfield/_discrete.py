@@ -22,6 +22,7 @@ import scipy.sparse.linalg as spla
 
 from ..errors import SolverError
 from . import _equations as eq
+from . import _kernels
 
 
 def coefficient_stacks(model, concept, phi):
@@ -136,20 +137,19 @@ def _sweeps(model, concept, h, phi):
     MT = eq.fb_terminal(model, concept)
     Kp1 = phi.shape[0]
 
+    inv_f, exp_f = np.ascontiguousarray(inv_f), np.ascontiguousarray(exp_f)
+    inv_b, exp_b = np.ascontiguousarray(inv_b), np.ascontiguousarray(exp_b)
+    M = np.ascontiguousarray(M)
+
     def forward(chi):
         eta = np.empty((Kp1, n))
-        eta[0] = model.x0
-        Gchi = 0.5 * h * (chi @ G.T)
-        for i in range(Kp1 - 1):
-            eta[i + 1] = inv_f[i] @ (exp_f[i] @ eta[i] - Gchi[i] - Gchi[i + 1])
+        _kernels.forward_sweep(inv_f, exp_f, np.ascontiguousarray(0.5 * h * (chi @ G.T)), model.x0, eta)
         return eta
 
     def backward(eta):
         chi = np.empty((Kp1, n))
-        chi[-1] = MT @ eta[-1]
-        Meta = 0.5 * h * np.einsum("kij,kj->ki", M, eta)
-        for i in range(Kp1 - 2, -1, -1):
-            chi[i] = inv_b[i] @ (exp_b[i] @ chi[i + 1] + Meta[i] + Meta[i + 1])
+        Meta = np.ascontiguousarray(0.5 * h * np.einsum("kij,kj->ki", M, eta))
+        _kernels.backward_sweep(inv_b, exp_b, Meta, MT @ eta[-1], chi)
         return chi
 
     return forward, backward

@@ -1,0 +1,43 @@
+"""``beamswarm bench``: speed of the Monte Carlo engine against numpy and the RNG alone."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from ._common import dump_json, positive_int
+
+
+def _agents(text: str) -> tuple:
+    try:
+        values = tuple(int(float(v)) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
+    if not values or min(values) < 2:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers >= 2, got {text!r}")
+    return values
+
+
+def register(sub):
+    from ..engine.bench import DEFAULT_AGENTS, DEFAULT_STEPS
+
+    p = sub.add_parser(
+        "bench", help="benchmark the Monte Carlo engine",
+        description="Time the engine, a plain vectorized numpy Euler-Maruyama and an RNG-only loop on the paper "
+                    "scenario (and its shared-LoS variant) at several population sizes.",
+    )
+    p.add_argument("--agents", type=_agents, default=DEFAULT_AGENTS,
+                   help="comma-separated population sizes (default: %s)" % ",".join(map(str, DEFAULT_AGENTS)))
+    p.add_argument("--steps", type=positive_int, default=DEFAULT_STEPS, help=f"Euler steps (default: {DEFAULT_STEPS})")
+    p.add_argument("--threads", type=positive_int, default=None, help="engine threads (default: all CPUs)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=run)
+
+
+def run(args):
+    from ..engine.bench import run_bench
+
+    say = None if args.json else (lambda text: print(text, file=sys.stderr, flush=True))
+    res = run_bench(agents=args.agents, steps=args.steps, threads=args.threads, progress=say)
+    print(dump_json(res.to_dict()) if args.json else res.summary())
+    return 0

@@ -1,0 +1,977 @@
+"""Numba kernels of the Monte Carlo engine (private: arrays and scalars in, preallocated out).
+
+Conventions
+-----------
+The state of an agent splits into its *own* components (indices ``own``, ``no`` of them) and
+the *shared* components (indices ``shr``), which are one process per replicate (the shared line
+of sight). Agent 0 is carried separately as a full state vector ``xa`` because it may play a
+deviating feedback; its shared components *are* the replicate's shared state. Agents
+``1..N-1`` (the *bulk*) are the rows of ``x`` (own components only) and enter the mean, the
+cost and the statistics through shifted moments
+
+.. math::
+
+    S_1 = \\sum_{k \\ge 1} (x^k - r), \\qquad S_2 = \\sum_{k \\ge 1} (x^k - r)(x^k - r)',
+
+with the shift ``r`` the bulk mean of the previous step. Every quantity the engine reports is
+an affine or quadratic function of one agent's state given the replicate's sums, so its sum
+over the bulk is exact in these moments,
+
+.. math::
+
+    \\sum_k (M e_k + b)' W (M e_k + b) = \\operatorname{tr}(M'WM S_2) + 2 b'WM S_1 + N_b\\, b'Wb,
+
+and the shift keeps that formula free of cancellation. Only the attenuation factor (not
+quadratic) needs a per-agent pass, at save times.
+
+The bulk update is the Euler-Maruyama step written as an affine map of the agent's own state,
+``x' = Phi x + c + D_o z`` with ``Phi = I + dt (A - B K - (Gamma - B L)/(N-1))_oo`` precomputed
+per step and ``c`` the drift at ``x_o = 0`` (it carries the running sum, the shared state and
+the common noise), computed once per replicate and step.
+
+Packed arrays and offsets
+-------------------------
+In compiled code every array view, and every array passed through a call, costs reference
+counting (atomic operations) that the compiler does not always remove; per replicate and step
+that would cost more than the arithmetic for small N. The hot code therefore works on a few
+packed arrays, addressed by integer offsets (``(array, row, offset)`` triples for vectors), and
+its helpers are inlined:
+
+``mats`` (13, W, W)
+    model matrices, zero padded, indexed by the ``MAT_*`` constants (``D0`` and ``Do`` already
+    scaled for standard-normal or for given increments);
+``dims`` int (5,)
+    ``n, m, p, q0, qo`` (states, controls, outputs, common and own noise columns);
+``gains`` (K, 2, m, 2n+1)
+    ``[K | L | k]`` of the policy (``[:, 0]``) and of agent 0 (``[:, 1]``) at ``t_i``;
+``st`` (replicates, 3n + 4no + 2no^2 + 4)
+    ``xa, ya, mf`` (agent 0, its twin, the mean field limit), ``ref, S1, S2`` (bulk moments),
+    ``refy, T1, T2`` (the twins' moments), ``acc`` (bulk cost sum, agent 0's cost, the twins'
+    bulk cost sum, agent 0's twin's cost); offsets from :func:`_st_offsets`;
+``work`` (replicates, 4no + n + p)
+    between the two halves of a step: ``c, cy, ref', refy'`` (bulk update and next shifts),
+    agent 0's leave-one-out mean and the shared part of theta;
+``grid`` (replicates, S, n+3)
+    save-grid rows ``[mean (n), mean |theta|^2, mean power, chaos]``;
+``part`` (replicates, chunks, 2no + 2no^2 + 3)
+    each chunk's partial sums ``[S1, S2, T1, T2, power, chaos, overflow]``, combined in chunk
+    order so results do not depend on how chunks are spread over threads;
+``H`` (K+1, 2, no, no)
+    the quadratic part of the bulk's stage cost per step (``[:, 0]`` the agents, ``[:, 1]`` the
+    twins; row ``K`` the terminal cost), see :func:`_bulk_cost`;
+``vec`` (replicates, 9 W)
+    scratch vectors, ``V_*`` times ``W`` their offsets.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+#: A state component beyond this magnitude (or not finite) counts as an overflow.
+OVERFLOW = 1e150
+
+MAT_A, MAT_B, MAT_GAMMA, MAT_Q, MAT_R, MAT_QBAR, MAT_S, MAT_Q_T, MAT_QBAR_T, MAT_S_T, MAT_C, MAT_D0, MAT_DO = range(13)
+N_MATS = 13
+DIM_N, DIM_M, DIM_P, DIM_Q0, DIM_QO = range(5)
+#: Per-replicate scalars written at T: cost, cost of agent 0, twin cost, agent 0's twin cost, chaos.
+N_SCALARS = 5
+# scratch vectors (each W long, side by side in a row of ``vec``)
+V_XR, V_XBR, V_TMP, V_BU, V_BD, V_NOISE, V_OWN_NOISE, V_ZERO, V_COMB = range(9)
+N_VEC = 9
+
+
+def state_width(n: int, no: int) -> int:
+    return 3 * n + 4 * no + 2 * no * no + 4
+
+
+def work_width(n: int, no: int, p: int) -> int:
+    return 4 * no + n + p
+
+
+def part_width(no: int) -> int:
+    """Length of one chunk's row of partial sums."""
+    return 2 * no + 2 * no * no + 3
+
+
+def scratch_width(n: int, m: int, p: int) -> int:
+    return max(n, m, p, 1)
+
+
+_INLINE = dict(cache=True, nogil=True, inline="always")
+
+
+@njit(**_INLINE)
+def _st_offsets(n, no):
+    """Offsets of ``xa, ya, mf, ref, S1, S2, refy, T1, T2, acc`` in a row of ``st``."""
+    q = no * no
+    o = 3 * n
+    return 0, n, 2 * n, o, o + no, o + 2 * no, o + 2 * no + q, o + 3 * no + q, o + 4 * no + q, o + 4 * no + 2 * q
+
+
+@njit(**_INLINE)
+def _work_offsets(n, no):
+    """Offsets of ``c, cy, ref', refy', xbar0, theta_c`` in a row of ``work``."""
+    return 0, no, 2 * no, 3 * no, 4 * no, 4 * no + n
+
+
+# --------------------------------------------------------------------------- small helpers
+# Every replicate-level helper loops over the replicates r0..r1-1 itself (skipping those with
+# status >= 0), so that entering it costs once per step and batch, not once per replicate.
+# Vectors are (array, offset) pairs addressing array[r, offset:offset + length].
+
+@njit(**_INLINE)
+def _drift(mats, gains, i, who, n, m, xv, xo, bv, bo, out, oo, r0, r1, status):
+    """``out[r, oo:oo+n] = A x + B u + Gamma xbar``, ``u = -K x - L xbar - k`` (gains ``who``),
+    with ``x = xv[r, xo:xo+n]`` and ``xbar = bv[r, bo:bo+n]``."""
+    for r in range(r0, r1):
+        if status[r] >= 0:
+            continue
+        for a in range(n):
+            out[r, oo + a] = 0.0
+        for j in range(m):
+            u = -gains[i, who, j, 2 * n]
+            for l in range(n):
+                u -= gains[i, who, j, l] * xv[r, xo + l] + gains[i, who, j, n + l] * bv[r, bo + l]
+            for a in range(n):
+                out[r, oo + a] += mats[MAT_B, a, j] * u
+        for a in range(n):
+            acc = out[r, oo + a]
+            for l in range(n):
+                acc += mats[MAT_A, a, l] * xv[r, xo + l] + mats[MAT_GAMMA, a, l] * bv[r, bo + l]
+            out[r, oo + a] = acc
+
+
+@njit(**_INLINE)
+def _agent_cost(mats, iq, ir, iqb, isg, gains, i, n, m, with_control, xv, xo, bv, bo, vec, acc, ao, scale, r0, r1,
+                status):
+    """``acc[r, ao] += scale (x'Qx + u'Ru + (x - S xbar)'Qbar(x - S xbar))`` for agent 0
+    (matrices ``mats[iq]``...; ``u`` with agent 0's gains at step ``i``, only ``with_control``)."""
+    w = vec.shape[1] // N_VEC
+    t = V_TMP * w
+    for r in range(r0, r1):
+        if status[r] >= 0:
+            continue
+        c = 0.0
+        for a in range(n):
+            for b in range(n):
+                c += mats[iq, a, b] * xv[r, xo + a] * xv[r, xo + b]
+        for a in range(n):
+            d = xv[r, xo + a]
+            for b in range(n):
+                d -= mats[isg, a, b] * bv[r, bo + b]
+            vec[r, t + a] = d
+        for a in range(n):
+            for b in range(n):
+                c += mats[iqb, a, b] * vec[r, t + a] * vec[r, t + b]
+        if with_control:
+            for j in range(m):
+                u = -gains[i, 1, j, 2 * n]
+                for l in range(n):
+                    u -= gains[i, 1, j, l] * xv[r, xo + l] + gains[i, 1, j, n + l] * bv[r, bo + l]
+                vec[r, t + j] = u
+            for a in range(m):
+                for b in range(m):
+                    c += mats[ir, a, b] * vec[r, t + a] * vec[r, t + b]
+        acc[r, ao] += scale * c
+
+
+@njit(**_INLINE)
+def _bulk_cost(own, mats, iq, ir, iqb, isg, gains, i, n, m, with_control, slope, bv, bo, st, o1, o2, nb, H, hi, hw,
+               vec, ao, scale, r0, r1, status):
+    """``st[r, ao] += scale *`` (sum over the bulk of the stage cost).
+
+    A bulk agent has ``x^k = xr + E e_k`` (``xr`` in ``vec``, ``E`` embeds the own components)
+    and ``xbar^{-k} = xbar_r + slope E e_k`` with ``xbar_r = bv[r, bo:bo+n]`` (``slope =
+    -1/(N-1)`` for the leave-one-out mean, 0 for the mean field), so every term is
+    ``(M e + b)' W (M e + b)`` and its bulk sum is ``tr(H S2) + 2 g'S1 + N_b b'Wb`` with the
+    per-step matrix ``H = sum M'WM = H[hi, hw]`` precomputed and ``g = sum M'W b``; moments
+    ``S1, S2`` at ``st[r, o1]``, ``st[r, o2]`` (flat).
+    """
+    no = own.shape[0]
+    w = vec.shape[1] // N_VEC
+    xr, bd, bu, qx, qd, ru = V_XR * w, V_BD * w, V_BU * w, V_NOISE * w, V_OWN_NOISE * w, V_ZERO * w
+    for r in range(r0, r1):
+        if status[r] >= 0:
+            continue
+        total = 0.0
+        for j in range(no):
+            for l in range(no):
+                total += H[hi, hw, j, l] * st[r, o2 + j * no + l]
+        # b vectors: bd = xr - S xbar_r, bu = -K xr - L xbar_r - k, and W b
+        for a in range(n):
+            d = vec[r, xr + a]
+            for l in range(n):
+                d -= mats[isg, a, l] * bv[r, bo + l]
+            vec[r, bd + a] = d
+        const = 0.0
+        for a in range(n):
+            s1 = 0.0
+            s2 = 0.0
+            for b in range(n):
+                s1 += mats[iq, a, b] * vec[r, xr + b]
+                s2 += mats[iqb, a, b] * vec[r, bd + b]
+            vec[r, qx + a] = s1
+            vec[r, qd + a] = s2
+            const += vec[r, xr + a] * s1 + vec[r, bd + a] * s2
+        if with_control:
+            for j in range(m):
+                u = -gains[i, 0, j, 2 * n]
+                for l in range(n):
+                    u -= gains[i, 0, j, l] * vec[r, xr + l] + gains[i, 0, j, n + l] * bv[r, bo + l]
+                vec[r, bu + j] = u
+            for a in range(m):
+                s1 = 0.0
+                for b in range(m):
+                    s1 += mats[ir, a, b] * vec[r, bu + b]
+                vec[r, ru + a] = s1
+                const += vec[r, bu + a] * s1
+        lin = 0.0
+        for j in range(no):
+            o = own[j]
+            g = vec[r, qx + o] + vec[r, qd + o]
+            for a in range(n):
+                g -= slope * mats[isg, a, o] * vec[r, qd + a]
+            if with_control:
+                for c in range(m):
+                    g -= (gains[i, 0, c, o] + slope * gains[i, 0, c, n + o]) * vec[r, ru + c]
+            lin += g * st[r, o1 + j]
+        st[r, ao] += scale * (total + 2.0 * lin + nb * const)
+
+
+@njit(**_INLINE)
+def _set_own(own, dst, do, src, so, r0, r1, status):
+    """``dst[r, do + own[j]] = src[r, so + j]`` (scatter own components)."""
+    for r in range(r0, r1):
+        if status[r] >= 0:
+            continue
+        for j in range(own.shape[0]):
+            dst[r, do + own[j]] = src[r, so + j]
+
+
+# --------------------------------------------------------------------------- per-agent passes
+@njit(cache=True, nogil=True)
+def init_rows(zi, mean_o, F, ref, coupling, x, y, part):
+    """Initial own states ``x = mean_o + F z`` of a block of bulk agents, and their moments."""
+    nrow, no = x.shape
+    r0 = zi.shape[1]
+    o2 = no
+    o3 = no + no * no
+    for j in range(part.shape[0]):
+        part[j] = 0.0
+    for kk in range(nrow):
+        for a in range(no):
+            v = mean_o[a]
+            for j in range(r0):
+                v += F[a, j] * zi[kk, j]
+            x[kk, a] = v
+            if coupling:
+                y[kk, a] = v
+        for a in range(no):
+            ea = x[kk, a] - ref[a]
+            part[a] += ea
+            for b in range(no):
+                part[o2 + a * no + b] += ea * (x[kk, b] - ref[b])
+    if coupling:
+        for j in range(no + no * no):
+            part[o3 + j] = part[j]
+
+
+@njit(**_INLINE)
+def _pass_generic(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, work, pw, coupling, update, save,
+        part, pc, status):
+    """Any sizes; see :func:`chunk_pass` (rows ``lo..hi-1`` of ``x[r]``, noise rows from
+    ``z[zr, zk, zlo]`` on, coefficients from ``work[wr]``, sums into ``part[pr, pc]``)."""
+    for r in range(r0, r1):
+        if status[r] >= 0:
+            continue
+        zr = r
+        wr = r
+        pr = r
+        no = x.shape[2]
+        n = work.shape[1] - 4 * no - p
+        oc, ocy, oref, orefy, _oxb, oth = _work_offsets(n, no)
+        o2 = no
+        o3 = no + no * no
+        o4 = 2 * no + no * no
+        opw = 2 * no + 2 * no * no
+        for j in range(part.shape[2]):
+            part[pr, pc, j] = 0.0
+        xn = np.empty(no)
+        yn = np.empty(no)
+        power = 0.0
+        chaos = 0.0
+        flag = 0.0
+        for kk in range(lo, hi):
+            zz = zlo + kk - lo
+            if save:
+                th2 = 0.0
+                for pp in range(p):
+                    th = work[wr, oth + pp]
+                    for a in range(no):
+                        th += mats[MAT_C, pp, own[a]] * x[r, kk, a]
+                    th2 += th * th
+                power += np.exp(-pw * th2)
+                if coupling:
+                    for a in range(no):
+                        d = x[r, kk, a] - y[r, kk, a]
+                        chaos += d * d
+            if update:
+                for a in range(no):
+                    w = 0.0
+                    for j in range(qo):
+                        w += mats[MAT_DO, a, j] * z[zr, zk, zz, j]
+                    v = work[wr, oc + a] + w
+                    for b in range(no):
+                        v += Phi[i, a, b] * x[r, kk, b]
+                    xn[a] = v
+                    if not abs(v) <= OVERFLOW:
+                        flag = 1.0
+                    if coupling:
+                        v = work[wr, ocy + a] + w
+                        for b in range(no):
+                            v += Phiy[i, a, b] * y[r, kk, b]
+                        yn[a] = v
+                        if not abs(v) <= OVERFLOW:
+                            flag = 1.0
+                for a in range(no):
+                    x[r, kk, a] = xn[a]
+                    ea = xn[a] - work[wr, oref + a]
+                    part[pr, pc, a] += ea
+                    for b in range(no):
+                        part[pr, pc, o2 + a * no + b] += ea * (xn[b] - work[wr, oref + b])
+                if coupling:
+                    for a in range(no):
+                        y[r, kk, a] = yn[a]
+                        ea = yn[a] - work[wr, orefy + a]
+                        part[pr, pc, o3 + a] += ea
+                        for b in range(no):
+                            part[pr, pc, o4 + a * no + b] += ea * (yn[b] - work[wr, orefy + b])
+        part[pr, pc, opw] += power
+        part[pr, pc, opw + 1] += chaos
+        part[pr, pc, opw + 2] = flag
+
+
+@njit(**_INLINE)
+def _pass_2(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, work, pw, coupling, update, save,
+        part, pc, status):
+    """The generic pass unrolled for two own components and at most two noise columns.
+
+    Same arithmetic, in the same order, as the generic pass; the coefficients live in registers.
+    """
+    for r in range(r0, r1):
+        if status[r] >= 0:
+            continue
+        zr = r
+        wr = r
+        pr = r
+        n = work.shape[1] - 8 - p
+        oc, ocy, oref, orefy, _oxb, oth = _work_offsets(n, 2)
+        p00, p01, p10, p11 = Phi[i, 0, 0], Phi[i, 0, 1], Phi[i, 1, 0], Phi[i, 1, 1]
+        q00, q01, q10, q11 = Phiy[i, 0, 0], Phiy[i, 0, 1], Phiy[i, 1, 0], Phiy[i, 1, 1]
+        c0, c1 = work[wr, oc], work[wr, oc + 1]
+        e0_, e1_ = work[wr, ocy], work[wr, ocy + 1]
+        sh0, sh1 = work[wr, oref], work[wr, oref + 1]
+        u0, u1 = work[wr, orefy], work[wr, orefy + 1]
+        d00, d10 = mats[MAT_DO, 0, 0], mats[MAT_DO, 1, 0]
+        d01, d11 = mats[MAT_DO, 0, 1], mats[MAT_DO, 1, 1]
+        o0, o1 = own[0], own[1]
+        s0 = s1 = s00 = s01 = s10 = s11 = 0.0
+        t0 = t1 = t00 = t01 = t10 = t11 = 0.0
+        power = 0.0
+        chaos = 0.0
+        ok = True
+        for kk in range(lo, hi):
+            zz = zlo + kk - lo
+            a0 = x[r, kk, 0]
+            a1 = x[r, kk, 1]
+            if save:
+                th2 = 0.0
+                for pp in range(p):
+                    th = work[wr, oth + pp]
+                    th += mats[MAT_C, pp, o0] * a0
+                    th += mats[MAT_C, pp, o1] * a1
+                    th2 += th * th
+                power += np.exp(-pw * th2)
+                if coupling:
+                    d = a0 - y[r, kk, 0]
+                    chaos += d * d
+                    d = a1 - y[r, kk, 1]
+                    chaos += d * d
+            if update:
+                w0 = 0.0
+                w1 = 0.0
+                if qo == 1:
+                    g = z[zr, zk, zz, 0]
+                    w0 += d00 * g
+                    w1 += d10 * g
+                elif qo == 2:
+                    g = z[zr, zk, zz, 0]
+                    h = z[zr, zk, zz, 1]
+                    w0 += d00 * g
+                    w0 += d01 * h
+                    w1 += d10 * g
+                    w1 += d11 * h
+                v0 = c0 + w0
+                v0 += p00 * a0
+                v0 += p01 * a1
+                v1 = c1 + w1
+                v1 += p10 * a0
+                v1 += p11 * a1
+                ok &= abs(v0) <= OVERFLOW and abs(v1) <= OVERFLOW
+                x[r, kk, 0] = v0
+                x[r, kk, 1] = v1
+                e0 = v0 - sh0
+                e1 = v1 - sh1
+                s0 += e0
+                s00 += e0 * e0
+                s01 += e0 * e1
+                s1 += e1
+                s10 += e1 * e0
+                s11 += e1 * e1
+                if coupling:
+                    b0 = y[r, kk, 0]
+                    b1 = y[r, kk, 1]
+                    v0 = e0_ + w0
+                    v0 += q00 * b0
+                    v0 += q01 * b1
+                    v1 = e1_ + w1
+                    v1 += q10 * b0
+                    v1 += q11 * b1
+                    ok &= abs(v0) <= OVERFLOW and abs(v1) <= OVERFLOW
+                    y[r, kk, 0] = v0
+                    y[r, kk, 1] = v1
+                    e0 = v0 - u0
+                    e1 = v1 - u1
+                    t0 += e0
+                    t00 += e0 * e0
+                    t01 += e0 * e1
+                    t1 += e1
+                    t10 += e1 * e0
+                    t11 += e1 * e1
+        part[pr, pc, 0] = s0
+        part[pr, pc, 1] = s1
+        part[pr, pc, 2] = s00
+        part[pr, pc, 3] = s01
+        part[pr, pc, 4] = s10
+        part[pr, pc, 5] = s11
+        part[pr, pc, 6] = t0
+        part[pr, pc, 7] = t1
+        part[pr, pc, 8] = t00
+        part[pr, pc, 9] = t01
+        part[pr, pc, 10] = t10
+        part[pr, pc, 11] = t11
+        part[pr, pc, 12] = power
+        part[pr, pc, 13] = chaos
+        part[pr, pc, 14] = 0.0 if ok else 1.0
+
+
+@njit(**_INLINE)
+def _pass_1(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, work, pw, coupling, update, save,
+        part, pc, status):
+    """The generic pass unrolled for one own component and at most one noise column."""
+    for r in range(r0, r1):
+        if status[r] >= 0:
+            continue
+        zr = r
+        wr = r
+        pr = r
+        n = work.shape[1] - 4 - p
+        oc, ocy, oref, orefy, _oxb, oth = _work_offsets(n, 1)
+        p00 = Phi[i, 0, 0]
+        q00 = Phiy[i, 0, 0]
+        c0 = work[wr, oc]
+        e0_ = work[wr, ocy]
+        sh0 = work[wr, oref]
+        u0 = work[wr, orefy]
+        d00 = mats[MAT_DO, 0, 0]
+        o0 = own[0]
+        s0 = s00 = t0 = t00 = 0.0
+        power = 0.0
+        chaos = 0.0
+        ok = True
+        for kk in range(lo, hi):
+            zz = zlo + kk - lo
+            a0 = x[r, kk, 0]
+            if save:
+                th2 = 0.0
+                for pp in range(p):
+                    th = work[wr, oth + pp]
+                    th += mats[MAT_C, pp, o0] * a0
+                    th2 += th * th
+                power += np.exp(-pw * th2)
+                if coupling:
+                    d = a0 - y[r, kk, 0]
+                    chaos += d * d
+            if update:
+                w0 = 0.0
+                if qo == 1:
+                    w0 += d00 * z[zr, zk, zz, 0]
+                v0 = c0 + w0
+                v0 += p00 * a0
+                ok &= abs(v0) <= OVERFLOW
+                x[r, kk, 0] = v0
+                e0 = v0 - sh0
+                s0 += e0
+                s00 += e0 * e0
+                if coupling:
+                    v0 = e0_ + w0
+                    v0 += q00 * y[r, kk, 0]
+                    ok &= abs(v0) <= OVERFLOW
+                    y[r, kk, 0] = v0
+                    e0 = v0 - u0
+                    t0 += e0
+                    t00 += e0 * e0
+        part[pr, pc, 0] = s0
+        part[pr, pc, 1] = s00
+        part[pr, pc, 2] = t0
+        part[pr, pc, 3] = t00
+        part[pr, pc, 4] = power
+        part[pr, pc, 5] = chaos
+        part[pr, pc, 6] = 0.0 if ok else 1.0
+
+
+@njit(**_INLINE)
+def _pass(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, work, pw, coupling, update, save, part,
+          pc, status):
+    no = x.shape[2]
+    if no == 2 and qo <= 2:
+        _pass_2(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, work, pw, coupling, update, save,
+                part, pc, status)
+    elif no == 1 and qo <= 1:
+        _pass_1(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, work, pw, coupling, update, save,
+                part, pc, status)
+    else:
+        _pass_generic(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, work, pw, coupling, update,
+                      save, part, pc, status)
+
+
+@njit(cache=True, nogil=True)
+def chunk_pass(x, y, lo, hi, z, zlo, own, mats, dims, Phi, Phiy, i, work, pw, coupling, update, save, part, c,
+               status):
+    """One Euler-Maruyama step of the bulk rows ``lo..hi-1`` of ``x[r]``, chunk ``c``, for every
+    replicate ``r`` of the arrays' leading axis with ``status[r] < 0``.
+
+    If ``save``: accumulate ``exp(-pw |theta|^2)`` with ``theta = C x`` and (``coupling``)
+    ``|x - y|^2`` of the states *before* the step. If ``update``: ``x <- Phi_i x + c + Do z``,
+    ``y <- Phiy_i y + cy + Do z`` (the twin sees the same noise; ``z[r, 0, zlo:]`` holds the
+    chunk's draws), and accumulate the moments of the new states about the next shifts.
+    ``c, cy``, the shifts and the shared part of theta come from ``work[r]``; the sums go to
+    ``part[r, c]``. The common small sizes run unrolled kernels with the same arithmetic.
+    """
+    _pass(x, y, 0, x.shape[0], lo, hi, z, 0, zlo, own, mats, dims[DIM_QO], dims[DIM_P], Phi, Phiy, i, work, pw,
+          coupling, update, save, part, c, status)
+
+
+@njit(cache=True, nogil=True)
+def chunk_pass_generic(x, y, lo, hi, z, zlo, own, mats, dims, Phi, Phiy, i, work, pw, coupling, update, save, part, c,
+                       status):
+    """:func:`chunk_pass` without the unrolled kernels (to test that they agree)."""
+    _pass_generic(x, y, 0, x.shape[0], lo, hi, z, 0, zlo, own, mats, dims[DIM_QO], dims[DIM_P], Phi, Phiy, i, work,
+                  pw, coupling, update, save, part, c, status)
+
+
+# --------------------------------------------------------------------------- replicate level
+@njit(**_INLINE)
+def _combine(part, no, st, o_s1, o_s2, o_t1, o_t2, with_moments, vec, r0, r1, status):
+    """Sum each replicate's chunk rows in chunk order into its moments; ``(power, chaos,
+    overflow)`` of the bulk go to ``vec[r, V_COMB * w:]``."""
+    q = no * no
+    o3 = no + q
+    opw = 2 * no + 2 * q
+    oc = V_COMB * (vec.shape[1] // N_VEC)
+    for r in range(r0, r1):
+        if status[r] >= 0:
+            continue
+        if with_moments:
+            for j in range(no):
+                st[r, o_s1 + j] = 0.0
+                st[r, o_t1 + j] = 0.0
+            for j in range(q):
+                st[r, o_s2 + j] = 0.0
+                st[r, o_t2 + j] = 0.0
+        power = 0.0
+        chaos = 0.0
+        flag = 0.0
+        for c in range(part.shape[1]):
+            if with_moments:
+                for j in range(no):
+                    st[r, o_s1 + j] += part[r, c, j]
+                    st[r, o_t1 + j] += part[r, c, o3 + j]
+                for j in range(q):
+                    st[r, o_s2 + j] += part[r, c, no + j]
+                    st[r, o_t2 + j] += part[r, c, o3 + no + j]
+            power += part[r, c, opw]
+            chaos += part[r, c, opw + 1]
+            flag = max(flag, part[r, c, opw + 2])
+        vec[r, oc] = power
+        vec[r, oc + 1] = chaos
+        vec[r, oc + 2] = flag
+
+
+@njit(**_INLINE)
+def _references(n_agents, own, shr, st, o_xa, o_ref, o_s1, work, o_xb, vec, r0, r1, status):
+    """Reference vectors of the bulk at ``e = 0`` (``V_XR`` the state, ``V_XBR`` the
+    leave-one-out mean) and agent 0's leave-one-out mean (``work[r, o_xb:]``)."""
+    nb = n_agents - 1.0
+    inv = 1.0 / nb
+    w = vec.shape[1] // N_VEC
+    xr, xbr = V_XR * w, V_XBR * w
+    for r in range(r0, r1):
+        if status[r] >= 0:
+            continue
+        for j in range(own.shape[0]):
+            o = own[j]
+            xa = st[r, o_xa + o]
+            ref = st[r, o_ref + j]
+            total = nb * ref + st[r, o_s1 + j] + xa
+            vec[r, xr + o] = ref
+            vec[r, xbr + o] = inv * (total - ref)
+            work[r, o_xb + o] = inv * (total - xa)
+        for j in range(shr.shape[0]):
+            s = shr[j]
+            vec[r, xr + s] = st[r, o_xa + s]
+            vec[r, xbr + s] = st[r, o_xa + s]
+            work[r, o_xb + s] = st[r, o_xa + s]
+
+
+@njit(**_INLINE)
+def _save_moments(n_agents, own, shr, mats, n, p, pw, coupling, st, grid, slot, vec, r0, r1, status):
+    """Save-grid row at one time from the moments: mean, mean ``|theta|^2``, and agent 0's parts
+    of power and chaos (the bulk's parts come from the chunk pass).
+
+    ``theta = C x = C xr + (C E) e`` is affine in a bulk agent's shifted state, so the bulk
+    sum of ``|theta|^2`` follows from the moments; ``V_XR`` holds ``xr``.
+    """
+    no = own.shape[0]
+    o_xa, o_ya, _omf, o_ref, o_s1, o_s2, _ory, _ot1, _ot2, _oacc = _st_offsets(n, no)
+    nb = n_agents - 1.0
+    xr = V_XR * (vec.shape[1] // N_VEC)
+    for r in range(r0, r1):
+        if status[r] >= 0:
+            continue
+        for j in range(no):
+            o = own[j]
+            grid[r, slot, o] = (nb * st[r, o_ref + j] + st[r, o_s1 + j] + st[r, o_xa + o]) / n_agents
+        for j in range(shr.shape[0]):
+            grid[r, slot, shr[j]] = st[r, o_xa + shr[j]]
+        th_bulk = 0.0
+        th0 = 0.0
+        for pp in range(p):
+            b = 0.0
+            t0 = 0.0
+            for a in range(n):
+                b += mats[MAT_C, pp, a] * vec[r, xr + a]
+                t0 += mats[MAT_C, pp, a] * st[r, o_xa + a]
+            th0 += t0 * t0
+            lin = 0.0
+            quad = 0.0
+            for j in range(no):
+                cj = mats[MAT_C, pp, own[j]]
+                lin += cj * st[r, o_s1 + j]
+                for l in range(no):
+                    quad += cj * mats[MAT_C, pp, own[l]] * st[r, o_s2 + j * no + l]
+            th_bulk += quad + 2.0 * b * lin + nb * b * b
+        chaos0 = 0.0
+        if coupling:
+            for a in range(n):
+                d = st[r, o_xa + a] - st[r, o_ya + a]
+                chaos0 += d * d
+        grid[r, slot, n] = (th_bulk + th0) / n_agents
+        grid[r, slot, n + 1] = np.exp(-pw * th0)
+        grid[r, slot, n + 2] = chaos0
+
+
+@njit(**_INLINE)
+def _begin(i, kk, r0, r1, dt, n_agents, own, shr, mats, dims, pw, gains, H, dW0, save_slot, coupling, st, work, grid,
+           status, vec):
+    """First half of step ``i`` of replicates ``r0..r1-1`` (those with ``status < 0``): stage costs
+    at ``t_i``, save-time moments, the bulk's affine coefficients ``c`` (and the twins' ``cy``)
+    and the next shifts. ``dW0[r, kk]`` is the common-noise draw of the step."""
+    no = own.shape[0]
+    n, m, p = dims[DIM_N], dims[DIM_M], dims[DIM_P]
+    q0 = dims[DIM_Q0]
+    o_xa, o_ya, o_mf, o_ref, o_s1, o_s2, o_ry, o_t1, o_t2, o_acc = _st_offsets(n, no)
+    o_c, o_cy, o_rn, o_ryn, o_xb, o_th = _work_offsets(n, no)
+    w = vec.shape[1] // N_VEC
+    xr, xbr, tmp = V_XR * w, V_XBR * w, V_TMP * w
+    nb = n_agents - 1.0
+    half = 0.5 * dt
+    _references(n_agents, own, shr, st, o_xa, o_ref, o_s1, work, o_xb, vec, r0, r1, status)
+    # running cost at t_i (left-point rule)
+    _bulk_cost(own, mats, MAT_Q, MAT_R, MAT_QBAR, MAT_S, gains, i, n, m, True, -1.0 / nb, vec, xbr, st, o_s1, o_s2,
+               nb, H, i, 0, vec, o_acc, half, r0, r1, status)
+    _agent_cost(mats, MAT_Q, MAT_R, MAT_QBAR, MAT_S, gains, i, n, m, True, st, o_xa, work, o_xb, vec, st, o_acc + 1,
+                half, r0, r1, status)
+    if coupling:
+        _set_own(own, vec, xr, st, o_ry, r0, r1, status)
+        _bulk_cost(own, mats, MAT_Q, MAT_R, MAT_QBAR, MAT_S, gains, i, n, m, True, 0.0, st, o_mf, st, o_t1, o_t2, nb,
+                   H, i, 1, vec, o_acc + 2, half, r0, r1, status)
+        _agent_cost(mats, MAT_Q, MAT_R, MAT_QBAR, MAT_S, gains, i, n, m, True, st, o_ya, st, o_mf, vec, st,
+                    o_acc + 3, half, r0, r1, status)
+        _set_own(own, vec, xr, st, o_ref, r0, r1, status)
+    slot = save_slot[i]
+    if slot >= 0:
+        _save_moments(n_agents, own, shr, mats, n, p, pw, coupling, st, grid, slot, vec, r0, r1, status)
+    # affine coefficients of the bulk update: the step of an agent with x_o = 0
+    for r in range(r0, r1):
+        if status[r] >= 0:
+            continue
+        for j in range(no):
+            o = own[j]
+            vec[r, xr + o] = 0.0
+            vec[r, xbr + o] = (nb * st[r, o_ref + j] + st[r, o_s1 + j] + st[r, o_xa + o]) / nb
+    _drift(mats, gains, i, 0, n, m, vec, xr, vec, xbr, vec, tmp, r0, r1, status)
+    for r in range(r0, r1):
+        if status[r] >= 0:
+            continue
+        for j in range(no):
+            o = own[j]
+            v = dt * vec[r, tmp + o]
+            for l in range(q0):
+                v += mats[MAT_D0, o, l] * dW0[r, kk, l]
+            work[r, o_c + j] = v
+            work[r, o_rn + j] = st[r, o_ref + j] + st[r, o_s1 + j] / nb
+    if coupling:
+        _drift(mats, gains, i, 0, n, m, vec, xr, st, o_mf, vec, tmp, r0, r1, status)
+        for r in range(r0, r1):
+            if status[r] >= 0:
+                continue
+            for j in range(no):
+                o = own[j]
+                v = dt * vec[r, tmp + o]
+                for l in range(q0):
+                    v += mats[MAT_D0, o, l] * dW0[r, kk, l]
+                work[r, o_cy + j] = v
+                work[r, o_ryn + j] = st[r, o_ry + j] + st[r, o_t1 + j] / nb
+    _theta_shared(mats, shr, p, st, work, o_th, r0, r1, status)
+
+
+@njit(**_INLINE)
+def _end(i, kk, r0, r1, dt, n_agents, own, mats, dims, gains, z, zk, dW0, save_slot, coupling, part, st, work, grid,
+         status, vec):
+    """Second half of step ``i`` of replicates ``r0..r1-1``: combine the chunks, finish save-time
+    statistics, step agent 0 (own draws ``z[r, zk, 0]``), its twin and the mean field limit;
+    ``status[r] = i + 1`` on overflow."""
+    no = own.shape[0]
+    n, m = dims[DIM_N], dims[DIM_M]
+    q0, qo = dims[DIM_Q0], dims[DIM_QO]
+    o_xa, o_ya, o_mf, o_ref, o_s1, o_s2, o_ry, o_t1, o_t2, _oacc = _st_offsets(n, no)
+    _oc, _ocy, o_rn, o_ryn, o_xb, _oth = _work_offsets(n, no)
+    w = vec.shape[1] // N_VEC
+    tmp, noise, own_noise, comb = V_TMP * w, V_NOISE * w, V_OWN_NOISE * w, V_COMB * w
+    _combine(part, no, st, o_s1, o_s2, o_t1, o_t2, True, vec, r0, r1, status)
+    slot = save_slot[i]
+    for r in range(r0, r1):
+        if status[r] >= 0:
+            continue
+        for j in range(no):
+            st[r, o_ref + j] = work[r, o_rn + j]
+            if coupling:
+                st[r, o_ry + j] = work[r, o_ryn + j]
+        if slot >= 0:
+            grid[r, slot, n + 1] = (grid[r, slot, n + 1] + vec[r, comb]) / n_agents
+            grid[r, slot, n + 2] = (grid[r, slot, n + 2] + vec[r, comb + 1]) / n_agents
+        # common-noise increment D0 dW0 (all rows) plus agent 0's own noise on its own rows
+        for a in range(n):
+            v = 0.0
+            for l in range(q0):
+                v += mats[MAT_D0, a, l] * dW0[r, kk, l]
+            vec[r, noise + a] = v
+        for j in range(no):
+            v = 0.0
+            for l in range(qo):
+                v += mats[MAT_DO, j, l] * z[r, zk, 0, l]
+            vec[r, own_noise + j] = v
+    if coupling:
+        # twin of agent 0 (agent 0's feedback, the mean field in place of the others' mean)
+        _drift(mats, gains, i, 1, n, m, st, o_ya, st, o_mf, vec, tmp, r0, r1, status)
+        _euler(own, n, dt, st, o_ya, vec, tmp, noise, own_noise, r0, r1, status)
+        # the mean field limit, stepped by the same scheme (no own noise)
+        _drift(mats, gains, i, 0, n, m, st, o_mf, st, o_mf, vec, tmp, r0, r1, status)
+        _euler(own, n, dt, st, o_mf, vec, tmp, noise, -1, r0, r1, status)
+    _drift(mats, gains, i, 1, n, m, st, o_xa, work, o_xb, vec, tmp, r0, r1, status)
+    _euler(own, n, dt, st, o_xa, vec, tmp, noise, own_noise, r0, r1, status)
+    for r in range(r0, r1):
+        if status[r] >= 0:
+            continue
+        bad = vec[r, comb + 2] > 0.0
+        for a in range(n):
+            bad = bad or not abs(st[r, o_xa + a]) <= OVERFLOW
+            if coupling:
+                bad = bad or not abs(st[r, o_ya + a]) <= OVERFLOW or not abs(st[r, o_mf + a]) <= OVERFLOW
+        if bad:
+            status[r] = i + 1
+
+
+@njit(**_INLINE)
+def _euler(own, n, dt, st, o, vec, tmp, noise, own_noise, r0, r1, status):
+    """``x += dt drift + D0 dW0`` (+ own noise on own rows unless ``own_noise < 0``) for
+    ``x = st[r, o:o+n]``, the drift in ``vec[r, tmp:]``."""
+    for r in range(r0, r1):
+        if status[r] >= 0:
+            continue
+        for a in range(n):
+            st[r, o + a] += dt * vec[r, tmp + a] + vec[r, noise + a]
+        if own_noise >= 0:
+            for j in range(own.shape[0]):
+                st[r, o + own[j]] += vec[r, own_noise + j]
+
+
+@njit(**_INLINE)
+def _terminal(r0, r1, n_agents, own, shr, mats, dims, gains, H, pw, slot, coupling, part, st, work, grid, scalars,
+              status, vec):
+    """Terminal cost and statistics at ``T`` of replicates ``r0..r1-1`` (``part``: a
+    statistics-only pass over the bulk)."""
+    no = own.shape[0]
+    n, m, p = dims[DIM_N], dims[DIM_M], dims[DIM_P]
+    o_xa, o_ya, o_mf, o_ref, o_s1, o_s2, o_ry, o_t1, o_t2, o_acc = _st_offsets(n, no)
+    _oc, _ocy, _orn, _oryn, o_xb, _oth = _work_offsets(n, no)
+    w = vec.shape[1] // N_VEC
+    xr, xbr, comb = V_XR * w, V_XBR * w, V_COMB * w
+    nb = n_agents - 1.0
+    hT = H.shape[0] - 1
+    _combine(part, no, st, o_s1, o_s2, o_t1, o_t2, False, vec, r0, r1, status)
+    _references(n_agents, own, shr, st, o_xa, o_ref, o_s1, work, o_xb, vec, r0, r1, status)
+    # no control at T (the gains are not read)
+    _bulk_cost(own, mats, MAT_Q_T, MAT_R, MAT_QBAR_T, MAT_S_T, gains, 0, n, m, False, -1.0 / nb, vec, xbr, st, o_s1,
+               o_s2, nb, H, hT, 0, vec, o_acc, 0.5, r0, r1, status)
+    _agent_cost(mats, MAT_Q_T, MAT_R, MAT_QBAR_T, MAT_S_T, gains, 0, n, m, False, st, o_xa, work, o_xb, vec, st,
+                o_acc + 1, 0.5, r0, r1, status)
+    if coupling:
+        _set_own(own, vec, xr, st, o_ry, r0, r1, status)
+        _bulk_cost(own, mats, MAT_Q_T, MAT_R, MAT_QBAR_T, MAT_S_T, gains, 0, n, m, False, 0.0, st, o_mf, st, o_t1,
+                   o_t2, nb, H, hT, 1, vec, o_acc + 2, 0.5, r0, r1, status)
+        _agent_cost(mats, MAT_Q_T, MAT_R, MAT_QBAR_T, MAT_S_T, gains, 0, n, m, False, st, o_ya, st, o_mf, vec, st,
+                    o_acc + 3, 0.5, r0, r1, status)
+        _set_own(own, vec, xr, st, o_ref, r0, r1, status)
+    _save_moments(n_agents, own, shr, mats, n, p, pw, coupling, st, grid, slot, vec, r0, r1, status)
+    for r in range(r0, r1):
+        if status[r] >= 0:
+            continue
+        grid[r, slot, n + 1] = (grid[r, slot, n + 1] + vec[r, comb]) / n_agents
+        grid[r, slot, n + 2] = (grid[r, slot, n + 2] + vec[r, comb + 1]) / n_agents
+        scalars[r, 0] = (st[r, o_acc] + st[r, o_acc + 1]) / n_agents
+        scalars[r, 1] = st[r, o_acc + 1]
+        scalars[r, 2] = (st[r, o_acc + 2] + st[r, o_acc + 3]) / n_agents
+        scalars[r, 3] = st[r, o_acc + 3]
+        scalars[r, 4] = grid[r, slot, n + 2]
+
+
+@njit(**_INLINE)
+def _theta_shared(mats, shr, p, st, work, o_th, r0, r1, status):
+    """The shared states' part of theta (agent 0's shared components are the replicate's)."""
+    for r in range(r0, r1):
+        if status[r] >= 0:
+            continue
+        for pp in range(p):
+            th = 0.0
+            for j in range(shr.shape[0]):
+                th += mats[MAT_C, pp, shr[j]] * st[r, shr[j]]
+            work[r, o_th + pp] = th
+
+
+# --------------------------------------------------------------------------- entry points
+@njit(cache=True, nogil=True)
+def init_replicate(zi, mean_o, F, x0, own, coupling, st, part):
+    """Initial state of replicate 0 of ``st`` once every chunk's :func:`init_rows` filled
+    ``part[0]``; agent 0 starts from row 0 of ``zi`` (its chunk's draws)."""
+    n = x0.shape[0]
+    no = own.shape[0]
+    rank = zi.shape[1]
+    o_xa, o_ya, o_mf, o_ref, o_s1, o_s2, o_ry, o_t1, o_t2, o_acc = _st_offsets(n, no)
+    for a in range(n):
+        st[0, o_xa + a] = x0[a]
+        st[0, o_mf + a] = x0[a]
+    for j in range(no):
+        v = mean_o[j]
+        for l in range(rank):
+            v += F[j, l] * zi[0, l]
+        st[0, o_xa + own[j]] = v
+        st[0, o_ref + j] = x0[own[j]]
+        st[0, o_ry + j] = x0[own[j]]
+    for a in range(n):
+        st[0, o_ya + a] = st[0, o_xa + a]
+    for j in range(4):
+        st[0, o_acc + j] = 0.0
+    vec = np.zeros((1, N_VEC * 3))
+    _combine(part, no, st, o_s1, o_s2, o_t1, o_t2, True, vec, 0, 1, np.full(1, -1))
+    if not coupling:
+        for j in range(no):
+            st[0, o_t1 + j] = 0.0
+        for j in range(no * no):
+            st[0, o_t2 + j] = 0.0
+
+
+@njit(cache=True, nogil=True)
+def begin(i, dt, n_agents, own, shr, mats, dims, pw, gains, H, dW0, save_slot, coupling, st, work, grid, status):
+    """First half of step ``i`` for the chunked driver (``dW0[r, 0]`` the common draws)."""
+    vec = np.zeros((st.shape[0], N_VEC * max(max(dims[DIM_N], dims[DIM_M]), max(dims[DIM_P], 1))))
+    _begin(i, 0, 0, st.shape[0], dt, n_agents, own, shr, mats, dims, pw, gains, H, dW0, save_slot, coupling, st, work,
+           grid, status, vec)
+
+
+@njit(cache=True, nogil=True)
+def end(i, dt, n_agents, own, mats, dims, gains, z0, dW0, save_slot, coupling, part, st, work, grid, status):
+    """Second half of step ``i`` for the chunked driver (``z0[r, 0, 0]``: agent 0's draws)."""
+    vec = np.zeros((st.shape[0], N_VEC * max(max(dims[DIM_N], dims[DIM_M]), max(dims[DIM_P], 1))))
+    _end(i, 0, 0, st.shape[0], dt, n_agents, own, mats, dims, gains, z0, 0, dW0, save_slot, coupling, part, st, work,
+         grid, status, vec)
+
+
+@njit(cache=True, nogil=True)
+def terminal(n_agents, own, shr, mats, dims, gains, H, pw, slot, coupling, part, st, work, grid, scalars, status):
+    """Terminal cost and statistics for the chunked driver."""
+    vec = np.zeros((st.shape[0], N_VEC * max(max(dims[DIM_N], dims[DIM_M]), max(dims[DIM_P], 1))))
+    _terminal(0, st.shape[0], n_agents, own, shr, mats, dims, gains, H, pw, slot, coupling, part, st, work, grid,
+              scalars, status, vec)
+
+
+@njit(cache=True, nogil=True)
+def theta_shared(mats, dims, shr, st, work):
+    """Shared part of theta from ``st`` into ``work`` (before the statistics pass at T)."""
+    n = dims[DIM_N]
+    no = n - shr.shape[0]
+    _theta_shared(mats, shr, dims[DIM_P], st, work, 4 * no + n, 0, st.shape[0], np.full(st.shape[0], -1))
+
+
+@njit(cache=True, nogil=True)
+def init_block(zi, mean_o, F, x0, own, coupling, x, y, st, part):
+    """Initial states of a batch of single-chunk replicates (leading axis: replicate)."""
+    no = own.shape[0]
+    ref0 = np.empty(no)
+    for j in range(no):
+        ref0[j] = x0[own[j]]
+    for r in range(x.shape[0]):
+        init_rows(zi[r, 1:], mean_o, F, ref0, coupling, x[r], y[r], part[r, 0])
+        init_replicate(zi[r], mean_o, F, x0, own, coupling, st[r:r + 1], part[r:r + 1])
+
+
+@njit(cache=True, nogil=True)
+def run_block(i0, i1, n_steps, dt, n_agents, own, shr, mats, dims, pw, Phi, Phiy, gains, H, save_slot, coupling, z,
+              dW0, x, y, st, work, part, grid, scalars, status):
+    """Steps ``i0 .. i1-1`` of a batch of single-chunk replicates, in lockstep (and the terminal
+    step if ``i1 == n_steps``).
+
+    ``z[r, i - i0]`` holds the own-noise draws of all N agents at step ``i`` (agent 0 first),
+    ``dW0[r, i - i0]`` the common-noise draw. ``status[r]`` is set to the index of the first
+    state that overflowed (and the replicate stops), -1 otherwise.
+    """
+    n, m, p, qo = dims[DIM_N], dims[DIM_M], dims[DIM_P], dims[DIM_QO]
+    no = own.shape[0]
+    R = x.shape[0]
+    vec = np.zeros((R, N_VEC * max(max(n, m), max(p, 1))))
+    for i in range(i0, i1):
+        kk = i - i0
+        _begin(i, kk, 0, R, dt, n_agents, own, shr, mats, dims, pw, gains, H, dW0, save_slot, coupling, st, work, grid,
+               status, vec)
+        _pass(x, y, 0, R, 0, x.shape[1], z, kk, 1, own, mats, qo, p, Phi, Phiy, i, work, pw, coupling, True,
+              save_slot[i] >= 0, part, 0, status)
+        _end(i, kk, 0, R, dt, n_agents, own, mats, dims, gains, z, kk, dW0, save_slot, coupling, part, st, work, grid,
+             status, vec)
+    if i1 == n_steps:
+        _theta_shared(mats, shr, p, st, work, 4 * no + n, 0, R, status)
+        chunk_pass(x, y, 0, x.shape[1], z, 1, own, mats, dims, Phi, Phiy, 0, work, pw, coupling, False, True, part, 0,
+                   status)
+        _terminal(0, R, n_agents, own, shr, mats, dims, gains, H, pw, save_slot[n_steps], coupling, part, st, work,
+                  grid, scalars, status, vec)

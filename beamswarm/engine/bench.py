@@ -1,0 +1,242 @@
+"""Benchmark of the Monte Carlo engine against the obvious alternatives.
+
+For each population size ``N`` and each model (the paper scenario, and its shared line-of-sight
+variant, which needs half the normals), in one process:
+
+(a) the engine (:func:`beamswarm.engine.simulate`, one replicate, ``threads`` threads);
+(b) a straightforward vectorized numpy Euler-Maruyama of the same model and policy, written as a
+    user would write it: ``x`` an ``(N, n)`` array, ``x @ A.T``, ``rng.standard_normal`` every
+    step, the same costs and save-time statistics (timed on fewer steps: its rate per step is
+    constant);
+(c) an RNG-only loop drawing the engine's number of normals per step with the engine's
+    generator type (numpy ``Generator(SFC64)``, ``standard_normal(out=buffer)``, one thread).
+
+Rates are agent-steps per second and normals per second. Memory: the peak of numpy allocations
+during the run (``tracemalloc``: the engine's states and buffers are numpy arrays), and the
+process's peak resident set (``ru_maxrss``, an upper bound that includes numba and LLVM).
+Numba's first-call time (compilation, or loading the on-disk cache) is measured on a tiny run
+before anything else and reported separately.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import resource
+import time
+import tracemalloc
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..policy import build_policy
+from . import _kernels
+from ._rng import BIT_GENERATOR
+from .simulate import simulate
+
+DEFAULT_AGENTS = (100_000, 1_000_000)
+DEFAULT_STEPS = 200
+#: Steps of the (slow) numpy baseline; its per-step cost does not depend on the step.
+NUMPY_STEPS = 20
+
+
+def paper_models():
+    """The paper scenario and its shared-LoS variant: from ``scenarios/*.toml`` when present."""
+    root = Path(__file__).resolve().parents[2] / "scenarios"
+    try:
+        from ..model.scenario import load_scenario
+
+        return {"paper": load_scenario(root / "paper.toml").model,
+                "shared_los": load_scenario(root / "shared_los.toml").model}
+    except Exception:  # noqa: BLE001 - fall back to the numbers of the paper
+        from ..model import LQModel
+
+        base = dict(A=np.diag([1.5, 1.0]), B=[[1.0], [0.0]], Gamma=np.eye(2), D=math.sqrt(0.5) * np.eye(2),
+                    D0=np.zeros((2, 0)), Q=np.diag([90.0, 30.0]), Qbar=np.diag([10.0, 5.0]), Q_T=np.eye(2),
+                    Qbar_T=np.diag([4.5, 2.5]), R=[[130.0]], S=np.eye(2), S_T=np.eye(2), x0=[40.0, 20.0],
+                    Sigma0=np.zeros((2, 2)), T=1.0, C=[[1.0, -1.0]], divergence=10.0, name="paper")
+        shared = dict(base, D=[[math.sqrt(0.5)], [0.0]], D0=[[0.0], [math.sqrt(0.5)]], shared=(False, True),
+                      name="shared_los")
+        return {"paper": LQModel(**base), "shared_los": LQModel(**shared)}
+
+
+def numpy_euler(model, policy, *, n_agents, steps, rng, save_every):
+    """The same Monte Carlo as the engine, written with plain vectorized numpy (one replicate).
+
+    Returns the per-agent average cost and the power factor at ``T``.
+    """
+    N, dt = n_agents, model.T / steps
+    Kg, Lg, kg = policy.sample(np.arange(steps) * dt)
+    A, B, G, D, D0, C = model.A, model.B, model.Gamma, model.D, model.D0, model.C
+    Q, R, Qb, S = model.Q, model.R, model.Qbar, model.S
+    lam, V = np.linalg.eigh(model.Sigma0)
+    root = V * np.sqrt(np.clip(lam, 0.0, None))
+    x = model.x0 + rng.standard_normal((N, model.n)) @ root.T
+    cost = np.zeros(N)
+    power = []
+    for i in range(steps):
+        xbar = (x.sum(axis=0) - x) / (N - 1)
+        u = -x @ Kg[i].T - xbar @ Lg[i].T - kg[i]
+        dev = x - xbar @ S.T
+        cost += 0.5 * dt * (np.sum((x @ Q) * x, axis=1) + np.sum((u @ R) * u, axis=1)
+                            + np.sum((dev @ Qb) * dev, axis=1))
+        if i % save_every == 0:
+            theta = x @ C.T
+            power.append(np.mean(np.exp(-2.0 * np.sum(theta ** 2, axis=1) / model.divergence ** 2)))
+        dW = rng.standard_normal((N, model.q)) * math.sqrt(dt)
+        dW0 = rng.standard_normal(model.q0) * math.sqrt(dt)
+        x = x + (x @ A.T + u @ B.T + xbar @ G.T) * dt + dW @ D.T + dW0 @ D0.T
+    xbar = (x.sum(axis=0) - x) / (N - 1)
+    dev = x - xbar @ model.S_T.T
+    cost += 0.5 * (np.sum((x @ model.Q_T) * x, axis=1) + np.sum((dev @ model.Qbar_T) * dev, axis=1))
+    theta = x @ C.T
+    power.append(np.mean(np.exp(-2.0 * np.sum(theta ** 2, axis=1) / model.divergence ** 2)))
+    return float(np.mean(cost)), float(power[-1])
+
+
+def rng_only(normals_per_step, steps, seed):
+    """Seconds to draw ``steps`` times ``normals_per_step`` normals (one SFC64 stream, one thread)."""
+    g = np.random.Generator(BIT_GENERATOR(seed))
+    buf = np.empty(min(normals_per_step, 2 ** 17))
+    full, rest = divmod(normals_per_step, buf.size)
+    t = time.perf_counter()
+    for _ in range(steps):
+        for _ in range(full):
+            g.standard_normal(out=buf)
+        if rest:
+            g.standard_normal(out=buf[:rest])
+    return time.perf_counter() - t
+
+
+@dataclass(frozen=True)
+class BenchResult:
+    """Rows of the benchmark (one per model and N) and how it was run."""
+
+    rows: list
+    threads: int
+    steps: int
+    numpy_steps: int
+    compile_s: float
+    compile_source: str
+    peak_rss_mb: float
+    cpu_count: int
+    notes: list = field(default_factory=list)
+
+    def to_pandas(self):
+        import pandas as pd
+
+        return pd.DataFrame(self.rows)
+
+    def to_dict(self) -> dict:
+        return {"threads": self.threads, "steps": self.steps, "numpy_steps": self.numpy_steps,
+                "compile_s": self.compile_s, "compile_source": self.compile_source,
+                "peak_rss_mb": self.peak_rss_mb, "cpu_count": self.cpu_count, "rows": self.rows,
+                "notes": self.notes}
+
+    def summary(self) -> str:
+        lines = [
+            f"engine benchmark: {self.steps} steps (numpy baseline {self.numpy_steps}), {self.threads} thread(s), "
+            f"{self.cpu_count} CPUs",
+            f"numba first call {self.compile_s:.2f} s ({self.compile_source}); process peak RSS "
+            f"{self.peak_rss_mb:.0f} MB (ru_maxrss)",
+            f"{'model':<11} {'N':>9} {'engine':>10} {'numpy':>10} {'rng-only':>10} {'eng/np':>7} "
+            f"{'eng/rng':>8} {'peak MB':>8}",
+            f"{'':<11} {'':>9} {'steps/s':>10} {'steps/s':>10} {'normals/s':>10} {'':>7} {'normals':>8} "
+            f"{'(traced)':>8}",
+        ]
+        for r in self.rows:
+            lines.append(
+                f"{r['model']:<11} {r['n_agents']:>9d} {r['engine_agent_steps_per_s']:>10.3g} "
+                f"{r['numpy_agent_steps_per_s']:>10.3g} {r['rng_normals_per_s']:>10.3g} "
+                f"{r['engine_over_numpy']:>7.1f} {r['engine_over_rng']:>8.2f} {r['engine_peak_mb']:>8.1f}"
+            )
+        lines.extend(self.notes)
+        return "\n".join(lines)
+
+
+def _compile_source():
+    hits = sum(sum(k.stats.cache_hits.values()) for k in (_kernels.run_block, _kernels.chunk_pass))
+    misses = sum(sum(k.stats.cache_misses.values()) for k in (_kernels.run_block, _kernels.chunk_pass))
+    if misses:
+        return "compiled"
+    return "loaded from numba's cache" if hits else "already in memory"
+
+
+def run_bench(*, agents=DEFAULT_AGENTS, steps=DEFAULT_STEPS, threads=None, numpy_steps=NUMPY_STEPS,
+              models=None, seed=0, progress=None) -> BenchResult:
+    """Time the engine, the numpy baseline and the RNG-only loop (see the module docstring).
+
+    Parameters
+    ----------
+    agents : sequence of int
+        Population sizes.
+    steps : int
+        Euler steps of the engine and of the RNG-only loop.
+    threads : int, optional
+        Engine threads (default: the number of CPUs).
+    numpy_steps : int
+        Steps of the numpy baseline (rates are per step, so fewer steps suffice).
+    models : dict of name -> LQModel, optional
+        Default: :func:`paper_models`.
+    seed : int
+        Seed of every run.
+    progress : callable, optional
+        Called with a line of text after each measurement.
+    """
+    threads = threads or os.cpu_count() or 1
+    models = paper_models() if models is None else models
+    say = progress or (lambda text: None)
+    # numba: first call on a tiny problem, both drivers (single-chunk and chunked)
+    t = time.perf_counter()
+    for model in models.values():
+        simulate(model, "mfg", n_agents=3, replicates=2, steps=2, rng=seed, threads=1)
+        simulate(model, "mfg", n_agents=3, replicates=1, steps=2, rng=seed, threads=1, coupling=True)
+    compile_s = time.perf_counter() - t
+    source = _compile_source()
+    say(f"numba first call: {compile_s:.2f} s ({source})")
+    rows = []
+    for name, model in models.items():
+        policy = build_policy(model, "mfg")
+        for N in agents:
+            save_every = max(1, steps // 50)
+            res = simulate(model, policy, n_agents=N, replicates=1, steps=steps, rng=seed, threads=threads,
+                           save_every=save_every)
+            eng_rate = res.agent_steps_per_s
+            eng_normals = res.normals / res.wall_time
+            tracemalloc.start()
+            simulate(model, policy, n_agents=N, replicates=1, steps=min(steps, 10), rng=seed, threads=threads,
+                     save_every=save_every)
+            _, peak = tracemalloc.get_traced_memory()
+            tracemalloc.stop()
+            t = time.perf_counter()
+            np_cost, _ = numpy_euler(model, policy, n_agents=N, steps=numpy_steps,
+                                     rng=np.random.default_rng(seed), save_every=max(1, numpy_steps // 50))
+            np_rate = N * numpy_steps / (time.perf_counter() - t)
+            per_step = (res.normals - N * _init_normals(model)) // steps
+            rng_s = rng_only(per_step, steps, seed)
+            rng_rate = per_step * steps / rng_s
+            row = {
+                "model": name, "n_agents": N, "steps": steps, "threads": threads,
+                "normals_per_agent_step": per_step / N,
+                "engine_s": res.wall_time, "engine_agent_steps_per_s": eng_rate,
+                "engine_normals_per_s": eng_normals, "engine_peak_mb": peak / 2 ** 20,
+                "numpy_agent_steps_per_s": np_rate, "rng_s": rng_s, "rng_normals_per_s": rng_rate,
+                "engine_over_numpy": eng_rate / np_rate, "engine_over_rng": eng_normals / rng_rate,
+                "engine_cost": res.cost_mean, "numpy_cost": np_cost,
+            }
+            rows.append(row)
+            say(f"{name} N={N}: engine {eng_rate:.3g} agent-steps/s ({eng_normals:.3g} normals/s), numpy "
+                f"{np_rate:.3g}, rng-only {rng_rate:.3g} normals/s")
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    notes = ["engine/numpy: ratio of agent-steps/s; engine/rng: ratio of normals/s (rng-only is one thread).",
+             "peak MB (traced): tracemalloc peak of numpy allocations during an engine run."]
+    return BenchResult(rows=rows, threads=threads, steps=steps, numpy_steps=numpy_steps, compile_s=compile_s,
+                       compile_source=source, peak_rss_mb=rss, cpu_count=os.cpu_count() or 1, notes=notes)
+
+
+def _init_normals(model) -> int:
+    """Normals per agent for the initial state (the rank of Sigma0 on the own block)."""
+    own = ~np.array(model.shared, dtype=bool)
+    lam = np.linalg.eigvalsh(model.Sigma0[np.ix_(own, own)]) if own.any() else np.zeros(0)
+    return int(np.sum(lam > 1e-14 * max(1.0, float(lam.max(initial=0.0)))))

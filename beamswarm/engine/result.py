@@ -1,0 +1,290 @@
+"""The result of a Monte Carlo run, and concatenation of batches."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..errors import SimulationError
+
+
+def grid_sums(mean_paths, theta_sq_paths, power_paths, chaos_paths):
+    """Sums over replicates of the save-grid statistics (one fixed summation order).
+
+    Returns ``(sum of xbar, sum of xbar xbar', sum of mean |theta|^2, sum of mean power,
+    sum of chaos or None)``.
+    """
+    mean_sum = np.sum(mean_paths, axis=0)
+    outer_sum = np.einsum("rsi,rsj->sij", mean_paths, mean_paths)
+    chaos_sum = None if chaos_paths is None else np.sum(chaos_paths, axis=0)
+    return mean_sum, outer_sum, np.sum(theta_sq_paths, axis=0), np.sum(power_paths, axis=0), chaos_sum
+
+
+@dataclass(frozen=True, repr=False)
+class SimulationResult:
+    """Statistics of an N-agent Euler-Maruyama Monte Carlo run.
+
+    Per-replicate arrays have a leading axis of length ``replicates`` (global replicate indices
+    ``replicate_offset .. replicate_offset + replicates - 1``). Save-grid arrays are on
+    ``save_times`` (every ``save_every`` steps, with ``0`` and ``T``). "Per-agent average"
+    means ``(1/N) sum_k``; "mean" over replicates is the plain average.
+
+    Attributes
+    ----------
+    cost : ndarray (R,)
+        Per-agent average realized cost of each replicate, ``(1/N) sum_k J^k`` with the
+        left-point rule ``sum_i c(t_i) dt`` plus the terminal cost.
+    cost_agent0 : ndarray (R,)
+        Agent 0's realized cost (the deviator when one is given).
+    mean_T : ndarray (R, n)
+        Empirical mean over agents at ``T``, per replicate.
+    mean_avg, mean_second : ndarray (S, n), (S, n, n)
+        Replicate averages of the empirical mean ``xbar_t`` and of ``xbar_t xbar_t'``.
+    output_map : ndarray (p, n)
+        The model's ``C``.
+    theta_mean, theta_sq_mean : ndarray (S, p), (S,)
+        Tracking error ``theta = C x`` averaged over agents and replicates, and the average of
+        ``|theta|^2``.
+    power_mean : ndarray (S,)
+        Attenuation factor ``exp(-2|theta|^2/divergence^2)`` averaged over agents and replicates.
+    mean_paths, theta_sq_paths, power_paths : ndarray or None
+        The same per replicate, ``(R, S, n)``, ``(R, S)``, ``(R, S)``; ``None`` when
+        ``R * S`` was too large to keep (then only the averages exist).
+    twin_cost, twin_cost_agent0 : ndarray (R,) or None
+        With ``coupling``: the mean field twins' per-agent average cost and agent 0's twin's
+        cost; ``cost - twin_cost`` is the pathwise cost gap.
+    chaos_T_replicates, chaos, chaos_paths : ndarray or None
+        With ``coupling``: ``(1/N) sum_k |x^k - y^k|^2`` at ``T`` per replicate, its replicate
+        average on the save grid, and per replicate on the save grid.
+    final_states, final_twin_states : ndarray (R, N, n) or None
+        Only with ``return_final_states=True``.
+    normals : int
+        Standard normals drawn (0 with injected noise).
+    seed : int or None
+        The integer seed of the run (``None`` with injected noise).
+    wall_time, agent_steps_per_s : float
+        Wall-clock seconds of the run, and ``N * R * steps / wall_time``.
+    """
+
+    policy: str
+    deviator: str | None
+    n_agents: int
+    replicates: int
+    replicate_offset: int
+    steps: int
+    dt: float
+    T: float
+    save_every: int
+    seed: int | None
+    threads: int
+    coupling: bool
+    state_names: tuple
+    output_map: np.ndarray
+    save_times: np.ndarray
+    cost: np.ndarray
+    cost_agent0: np.ndarray
+    mean_T: np.ndarray
+    mean_avg: np.ndarray
+    mean_second: np.ndarray
+    theta_mean: np.ndarray
+    theta_sq_mean: np.ndarray
+    power_mean: np.ndarray
+    mean_paths: np.ndarray | None
+    theta_sq_paths: np.ndarray | None
+    power_paths: np.ndarray | None
+    twin_cost: np.ndarray | None
+    twin_cost_agent0: np.ndarray | None
+    chaos_T_replicates: np.ndarray | None
+    chaos: np.ndarray | None
+    chaos_paths: np.ndarray | None
+    final_states: np.ndarray | None
+    final_twin_states: np.ndarray | None
+    normals: int
+    wall_time: float
+    agent_steps_per_s: float
+
+    # ------------------------------------------------------------------ summaries
+    @property
+    def cost_mean(self) -> float:
+        """Monte Carlo estimate of the per-agent expected cost."""
+        return float(np.mean(self.cost))
+
+    @property
+    def cost_stderr(self) -> float:
+        """Standard error of :attr:`cost_mean`: ``std(cost, ddof=1) / sqrt(R)`` (NaN if R = 1)."""
+        return _stderr(self.cost)
+
+    @property
+    def cost_agent0_mean(self) -> float:
+        return float(np.mean(self.cost_agent0))
+
+    @property
+    def cost_agent0_stderr(self) -> float:
+        return _stderr(self.cost_agent0)
+
+    @property
+    def cost_gap(self) -> np.ndarray | None:
+        """Pathwise ``cost - twin_cost`` per replicate (``None`` without coupling)."""
+        return None if self.twin_cost is None else self.cost - self.twin_cost
+
+    @property
+    def chaos_T(self) -> float | None:
+        """``E|x_T^k - y_T^k|^2`` averaged over agents and replicates (``None`` without coupling)."""
+        return None if self.chaos_T_replicates is None else float(np.mean(self.chaos_T_replicates))
+
+    @property
+    def agent_steps(self) -> int:
+        return self.n_agents * self.replicates * self.steps
+
+    def to_pandas(self):
+        """Long-format table: columns ``quantity, replicate, time, component, value``.
+
+        Save-grid averages have ``replicate`` missing; per-replicate scalars (``cost``,
+        ``cost_agent0``, ``twin_cost``, ``chaos_T``, ``mean_T``) have ``time = T``.
+        """
+        import pandas as pd
+
+        frames = []
+
+        def grid(quantity, values, components):
+            values = np.asarray(values).reshape(self.save_times.size, -1)
+            S, c = values.shape
+            frames.append(pd.DataFrame({
+                "quantity": quantity,
+                "replicate": pd.array([pd.NA] * (S * c), dtype="Int64"),
+                "time": np.repeat(self.save_times, c),
+                "component": np.tile(np.asarray(components, dtype=object), S),
+                "value": values.ravel(),
+            }))
+
+        def per_replicate(quantity, values, components=("",)):
+            values = np.asarray(values).reshape(self.replicates, -1)
+            R, c = values.shape
+            frames.append(pd.DataFrame({
+                "quantity": quantity,
+                "replicate": pd.array(np.repeat(np.arange(R) + self.replicate_offset, c), dtype="Int64"),
+                "time": self.T,
+                "component": np.tile(np.asarray(components, dtype=object), R),
+                "value": values.ravel(),
+            }))
+
+        grid("mean", self.mean_avg, self.state_names)
+        grid("theta", self.theta_mean, [f"theta{j + 1}" for j in range(self.theta_mean.shape[1])])
+        grid("theta_sq", self.theta_sq_mean, [""])
+        grid("power", self.power_mean, [""])
+        if self.chaos is not None:
+            grid("chaos", self.chaos, [""])
+        per_replicate("cost", self.cost)
+        per_replicate("cost_agent0", self.cost_agent0)
+        per_replicate("mean_T", self.mean_T, self.state_names)
+        if self.twin_cost is not None:
+            per_replicate("twin_cost", self.twin_cost)
+            per_replicate("chaos_T", self.chaos_T_replicates)
+        return pd.concat(frames, ignore_index=True)
+
+    def summary(self) -> str:
+        """A few readable lines."""
+        lines = [
+            f"policy {self.policy}" + (f" (agent 0 deviates: {self.deviator})" if self.deviator else ""),
+            f"N = {self.n_agents} agents, R = {self.replicates} replicates, K = {self.steps} steps "
+            f"(dt = {self.dt:.4g}), seed {self.seed}",
+            f"cost per agent    {self.cost_mean:.6g} +- {self.cost_stderr:.3g} (1 s.e.)",
+        ]
+        if self.deviator:
+            lines.append(f"cost of agent 0   {self.cost_agent0_mean:.6g} +- {self.cost_agent0_stderr:.3g}")
+        mean_T = np.mean(self.mean_T, axis=0)
+        lines.append("mean at T         " + ", ".join(f"{k}={v:.6g}" for k, v in zip(self.state_names, mean_T)))
+        lines.append(f"power factor at T {self.power_mean[-1]:.6g}")
+        if self.twin_cost is not None:
+            lines.append(f"chaos at T        {self.chaos_T:.6g}  (E|x_T - twin_T|^2)")
+            gap = self.cost_gap
+            lines.append(f"cost - twin cost  {np.mean(gap):.6g} +- {_stderr(gap):.3g}")
+        lines.append(f"{self.agent_steps_per_s:.4g} agent-steps/s on {self.threads} thread(s), "
+                     f"{self.wall_time:.3g} s")
+        return "\n".join(lines)
+
+    def __repr__(self) -> str:
+        return (f"SimulationResult(policy={self.policy!r}, n_agents={self.n_agents}, replicates={self.replicates}, "
+                f"steps={self.steps}, cost_mean={self.cost_mean:.6g}, cost_stderr={self.cost_stderr:.3g}, "
+                f"seed={self.seed})")
+
+
+def _stderr(values) -> float:
+    values = np.asarray(values)
+    if values.size < 2:
+        return float("nan")
+    return float(np.std(values, ddof=1) / np.sqrt(values.size))
+
+
+_SAME = ("policy", "deviator", "n_agents", "steps", "dt", "T", "save_every", "seed", "coupling", "state_names",
+         "output_map")
+_PER_REPLICATE = ("cost", "cost_agent0", "mean_T", "mean_paths", "theta_sq_paths", "power_paths", "twin_cost",
+                  "twin_cost_agent0", "chaos_T_replicates", "chaos_paths", "final_states", "final_twin_states")
+
+
+def concat_results(results) -> SimulationResult:
+    """Join batches of one run (same model, policy, sizes and seed; consecutive replicates).
+
+    Per-replicate arrays are concatenated, so a run of ``R`` replicates equals, bitwise, the
+    concatenation of runs over ``[0, R/2)`` and ``[R/2, R)`` (``replicate_offset=R/2``).
+    The replicate averages are recomputed from the per-replicate paths when every batch kept
+    them (then they are bitwise equal too), else combined as weighted averages.
+    """
+    results = list(results)
+    if not results:
+        raise SimulationError("concat_results: expected at least one result")
+    first = results[0]
+    offset = first.replicate_offset
+    for res in results:
+        for name in _SAME:
+            a, b = getattr(first, name), getattr(res, name)
+            if not np.array_equal(a, b) if isinstance(a, np.ndarray) else a != b:
+                raise SimulationError(f"concat_results: field '{name}' differs between batches ({a!r} vs {b!r})")
+        if not np.array_equal(res.save_times, first.save_times):
+            raise SimulationError("concat_results: field 'save_times' differs between batches")
+        if res.replicate_offset != offset:
+            raise SimulationError(
+                f"concat_results: field 'replicate_offset': expected consecutive batches, batch starting at "
+                f"{res.replicate_offset} follows replicates up to {offset - 1}"
+            )
+        offset += res.replicates
+    total = sum(r.replicates for r in results)
+    changes = {}
+    for name in _PER_REPLICATE:
+        parts = [getattr(r, name) for r in results]
+        changes[name] = None if any(p is None for p in parts) else np.concatenate(parts, axis=0)
+    if changes["mean_paths"] is not None:
+        chaos_paths = changes["chaos_paths"]
+        ms, os_, ts, ps, cs = grid_sums(changes["mean_paths"], changes["theta_sq_paths"], changes["power_paths"],
+                                        chaos_paths)
+        mean_avg, mean_second, theta_sq_mean, power_mean = ms / total, os_ / total, ts / total, ps / total
+        chaos = None if cs is None else cs / total
+    else:
+        def weighted(name):
+            parts = [getattr(r, name) for r in results]
+            if any(p is None for p in parts):
+                return None
+            return sum(p * r.replicates for p, r in zip(parts, results)) / total
+
+        mean_avg, mean_second = weighted("mean_avg"), weighted("mean_second")
+        theta_sq_mean, power_mean, chaos = weighted("theta_sq_mean"), weighted("power_mean"), weighted("chaos")
+    wall = sum(r.wall_time for r in results)
+    return replace(
+        first,
+        replicates=total,
+        threads=max(r.threads for r in results),
+        mean_avg=mean_avg,
+        mean_second=mean_second,
+        theta_mean=mean_avg @ first.output_map.T,
+        theta_sq_mean=theta_sq_mean,
+        power_mean=power_mean,
+        chaos=chaos,
+        normals=sum(r.normals for r in results),
+        wall_time=wall,
+        agent_steps_per_s=first.n_agents * total * first.steps / wall if wall > 0 else float("inf"),
+        **changes,
+    )
+
+
+__all__ = ["SimulationResult", "concat_results", "grid_sums"]

@@ -1,0 +1,22 @@
+"""Exact finite-N theory of the LQ N-agent system (no Monte Carlo, no N-sized arrays).
+
+- :func:`exact_cost`: exact moments and expected costs under any affine policy, with an
+  optional deviating agent 0, in continuous time or as the exact expectation of the
+  Euler-Maruyama estimator at a given step.
+- :func:`best_response`, :func:`exploitability`: agent 0's exact best response to a
+  population policy and the epsilon-Nash gap ``eps_N``.
+- :func:`social_optimum`, :func:`price_of_anarchy`: the cooperative optimum at finite N
+  and ``PoA_N = J^N(policy) / J^N_soc``.
+
+Derivations: docs/finite_n.md.
+"""
+
+from .best_response import BestResponse, best_response, exploitability
+from .moments import METHODS, ExactCost, exact_cost
+from .social import SocialOptimum, price_of_anarchy, social_optimum
+
+__all__ = [
+    "METHODS", "ExactCost", "exact_cost",
+    "BestResponse", "best_response", "exploitability",
+    "SocialOptimum", "social_optimum", "price_of_anarchy",
+]

@@ -1,0 +1,388 @@
+"""Tests of the N-agent Monte Carlo engine (beamswarm.engine)."""
+
+from __future__ import annotations
+
+import json
+import math
+import runpy
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from beamswarm.engine import CHUNK, SimulationNoise, concat_results, simulate
+from beamswarm.engine import _kernels as kn
+from beamswarm.errors import BeamswarmError, ModelError, SimulationError
+from beamswarm.meanfield._continuous import dense
+from beamswarm.model import LQModel
+from beamswarm.policy import AffinePolicy, build_policy
+
+ROOT = Path(__file__).resolve().parents[1]
+SEED = 20240611
+
+
+def paper(shared=False, **changes):
+    """The paper's example (own LoS per agent), or its shared-LoS variant."""
+    kw = dict(A=np.diag([1.5, 1.0]), B=[[1.0], [0.0]], Gamma=np.eye(2), D=math.sqrt(0.5) * np.eye(2),
+              D0=np.zeros((2, 0)), Q=np.diag([90.0, 30.0]), Qbar=np.diag([10.0, 5.0]), Q_T=np.eye(2),
+              Qbar_T=np.diag([4.5, 2.5]), R=[[130.0]], S=np.eye(2), S_T=np.eye(2), x0=[40.0, 20.0],
+              Sigma0=np.zeros((2, 2)), T=1.0, C=[[1.0, -1.0]], divergence=10.0, name="paper")
+    if shared:
+        kw.update(D=[[math.sqrt(0.5)], [0.0]], D0=[[0.0], [math.sqrt(0.5)]], shared=(False, True),
+                  name="shared_los")
+    kw.update(changes)
+    return LQModel(**kw)
+
+
+PER_REPLICATE = ("cost", "cost_agent0", "mean_T", "mean_paths", "theta_sq_paths", "power_paths", "twin_cost",
+                 "twin_cost_agent0", "chaos_T_replicates", "chaos_paths", "final_states", "final_twin_states")
+AVERAGES = ("mean_avg", "mean_second", "theta_mean", "theta_sq_mean", "power_mean", "chaos")
+
+
+def assert_bitwise(a, b, names=PER_REPLICATE + AVERAGES, context=""):
+    for name in names:
+        x, y = getattr(a, name), getattr(b, name)
+        assert (x is None) == (y is None), f"{name}: one result lacks it {context}"
+        if x is not None:
+            assert np.array_equal(x, y), f"{name} differs {context} (seed {SEED})"
+
+
+# ----------------------------------------------------------------------------- reference loop
+def reference_loop(model, policy, deviator, noise, N, K):
+    """The scheme of the spec, written out agent by agent in plain Python (no shortcuts)."""
+    dt = model.T / K
+    t = np.arange(K) * dt
+    Kg, Lg, kg = policy.sample(t)
+    K0, L0, k0 = (deviator or policy).sample(t)
+    A, B, G, D, D0 = model.A, model.B, model.Gamma, model.D, model.D0
+    pw = 2.0 / model.divergence ** 2
+    out = {k: [] for k in ("cost", "cost0", "twin_cost", "twin_cost0", "mean", "chaos", "power", "theta_sq",
+                           "final", "final_twin")}
+
+    def stage(x, xbar, u, Q, Qb, S, R):
+        d = x - S @ xbar
+        c = x @ Q @ x + d @ Qb @ d + (0.0 if u is None else u @ R @ u)
+        return 0.5 * c
+
+    for r in range(noise["dW"].shape[0]):
+        x = [noise["x_init"][r, k].copy() for k in range(N)]
+        y = [v.copy() for v in x]
+        m = model.x0.copy()
+        J, Jy = np.zeros(N), np.zeros(N)
+        rows = {k: [] for k in ("mean", "chaos", "power", "theta_sq")}
+
+        def record():
+            theta = [model.C @ v for v in x]
+            rows["mean"].append(np.mean(x, axis=0))
+            rows["theta_sq"].append(np.mean([th @ th for th in theta]))
+            rows["power"].append(np.mean([np.exp(-pw * (th @ th)) for th in theta]))
+            rows["chaos"].append(np.mean([np.sum((a - b) ** 2) for a, b in zip(x, y)]))
+
+        for i in range(K):
+            record()
+            total = sum(x)
+            dW0 = noise["dW0"][r, i]
+            new_x, new_y = [], []
+            for k in range(N):
+                Kk, Lk, kk = (K0[i], L0[i], k0[i]) if k == 0 else (Kg[i], Lg[i], kg[i])
+                xbar = (total - x[k]) / (N - 1)
+                u = -Kk @ x[k] - Lk @ xbar - kk
+                J[k] += stage(x[k], xbar, u, model.Q, model.Qbar, model.S, model.R) * dt
+                dW = noise["dW"][r, i, k]
+                new_x.append(x[k] + (A @ x[k] + B @ u + G @ xbar) * dt + D @ dW + D0 @ dW0)
+                uy = -Kk @ y[k] - Lk @ m - kk
+                Jy[k] += stage(y[k], m, uy, model.Q, model.Qbar, model.S, model.R) * dt
+                new_y.append(y[k] + (A @ y[k] + B @ uy + G @ m) * dt + D @ dW + D0 @ dW0)
+            m = m + ((A + G - B @ Kg[i] - B @ Lg[i]) @ m - B @ kg[i]) * dt + D0 @ dW0
+            x, y = new_x, new_y
+        record()
+        total = sum(x)
+        for k in range(N):
+            xbar = (total - x[k]) / (N - 1)
+            J[k] += stage(x[k], xbar, None, model.Q_T, model.Qbar_T, model.S_T, None)
+            Jy[k] += stage(y[k], m, None, model.Q_T, model.Qbar_T, model.S_T, None)
+        for key, value in (("cost", J.mean()), ("cost0", J[0]), ("twin_cost", Jy.mean()), ("twin_cost0", Jy[0]),
+                           ("final", np.array(x)), ("final_twin", np.array(y))):
+            out[key].append(value)
+        for key in rows:
+            out[key].append(np.array(rows[key]))
+    return {k: np.array(v) for k, v in out.items()}
+
+
+@pytest.mark.parametrize("shared", [False, True], ids=["own-los", "shared-los"])
+def test_reproduces_reference_loop_with_injected_noise(shared):
+    """N=3, K=5, a deviator, common noise, coupling: every output to 1e-12 (relative)."""
+    if shared:
+        model = paper(True, Gamma=[[0.5, 0.2], [0.0, 0.3]], D0=[[0.3], [math.sqrt(0.5)]],
+                      Sigma0=np.diag([2.0, 0.0]))
+    else:
+        model = paper(False, Gamma=[[0.5, 0.2], [0.1, 0.3]], D0=[[0.3], [0.2]], Sigma0=[[2.0, 0.3], [0.3, 1.0]])
+    policy = build_policy(model, "mfg-feedback")
+    deviator = policy.shifted(dK=[[0.5, -0.2]], dL=[[0.1, 0.0]], dk=[1.0], name="deviator")
+    N, K, R = 3, 5, 2
+    g = np.random.default_rng(SEED)
+    dt = model.T / K
+    x_init = model.x0 + g.standard_normal((R, N, 2)) * np.array([1.0, 0.0 if shared else 1.0])
+    noise = {"dW": g.standard_normal((R, K, N, model.q)) * math.sqrt(dt),
+             "dW0": g.standard_normal((R, K, model.q0)) * math.sqrt(dt), "x_init": x_init}
+    ref = reference_loop(model, policy, deviator, noise, N, K)
+    res = simulate(model, policy, n_agents=N, replicates=R, steps=K, deviator=deviator, coupling=True,
+                   save_every=1, noise=SimulationNoise(**noise), return_final_states=True)
+    pairs = {"cost": "cost", "cost_agent0": "cost0", "twin_cost": "twin_cost", "twin_cost_agent0": "twin_cost0",
+             "mean_paths": "mean", "theta_sq_paths": "theta_sq", "power_paths": "power", "chaos_paths": "chaos",
+             "final_states": "final", "final_twin_states": "final_twin"}
+    for name, key in pairs.items():
+        got, want = getattr(res, name), ref[key]
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.max(np.abs(want)), err_msg=name)
+    np.testing.assert_allclose(res.mean_T, ref["mean"][:, -1], rtol=1e-12)
+    np.testing.assert_allclose(res.chaos_T_replicates, ref["chaos"][:, -1], rtol=1e-12, atol=1e-12)
+    assert res.seed is None and res.normals == 0
+    # a dict works as well as the dataclass
+    again = simulate(model, policy, n_agents=N, replicates=R, steps=K, deviator=deviator, coupling=True,
+                     save_every=1, noise=noise)
+    assert np.array_equal(again.cost, res.cost)
+
+
+def test_unrolled_kernels_match_generic_kernel_bitwise():
+    g = np.random.default_rng(SEED)
+    n, p, rows, K = 3, 2, 37, 4
+    for no, qo in ((2, 0), (2, 1), (2, 2), (1, 0), (1, 1)):
+        own = np.arange(no)
+        x, y = g.random((1, rows, no)), g.random((1, rows, no))
+        z = g.standard_normal((1, 1, rows + 1, qo))
+        mats = np.zeros((kn.N_MATS, 3, 3))
+        mats[kn.MAT_DO, :no, :qo] = g.random((no, qo))
+        mats[kn.MAT_C, :p, :n] = g.random((p, n))
+        dims = np.array([n, 1, p, 0, qo])
+        Phi, Phiy = g.random((K, no, no)), g.random((K, no, no))
+        work = g.random((1, kn.work_width(n, no, p)))
+        for coupling in (False, True):
+            for update, save in ((True, False), (True, True), (False, True)):
+                x1, y1, x2, y2 = x.copy(), y.copy(), x.copy(), y.copy()
+                p1, p2 = np.zeros((1, 2, kn.part_width(no))), np.zeros((1, 2, kn.part_width(no)))
+                args = (1, rows, z, 1, own, mats, dims, Phi, Phiy, 2, work, 2.0, coupling, update, save)
+                status = np.full(1, -1)
+                kn.chunk_pass_generic(x1, y1, *args, p1, 1, status)
+                kn.chunk_pass(x2, y2, *args, p2, 1, status)
+                assert np.array_equal(x1, x2) and np.array_equal(y1, y2) and np.array_equal(p1, p2), (no, qo)
+                assert np.any(p1 != 0.0)
+
+
+# ----------------------------------------------------------------------------- convergence
+def test_zero_noise_mean_and_cost_converge_at_first_order():
+    """D = 0, no common noise, Sigma0 = 0: the empirical mean is the Euler solution of the mean
+    equation, so its error against the solver's eta is ``c1 dt + c2 dt^2``; halving dt divides
+    it by ``2 (1 + a dt) / (1 + a dt / 2) = 2 + a dt + O(dt^2)``, with ``a = c2/c1`` of the
+    order of the closed-loop rates (|a| <~ 5 here), hence 2 +- 0.05 at dt <= 1/100 and closer to 2
+    at the finer pair. The same holds for the left-point cost against ``J`` (2 +- 0.1)."""
+    model = paper(D=np.zeros((2, 1)))
+    sol = dense(model, "mfg")
+    errors, cost_errors = [], []
+    for K in (100, 200, 400):
+        res = simulate(model, "mfg", n_agents=2, replicates=1, steps=K, save_every=K // 10, rng=SEED, coupling=True)
+        errors.append(np.max(np.abs(res.mean_paths[0] - sol.eta(res.save_times))))
+        cost_errors.append(abs(res.cost[0] - sol.J))
+        assert res.chaos_T < 1e-18  # identical agents: the twins are the agents
+    ratios = np.array(errors[:-1]) / np.array(errors[1:])
+    cost_ratios = np.array(cost_errors[:-1]) / np.array(cost_errors[1:])
+    assert np.all(np.abs(ratios - 2.0) < 0.05), ratios
+    assert abs(ratios[1] - 2.0) < abs(ratios[0] - 2.0), ratios
+    assert np.all(np.abs(cost_ratios - 2.0) < 0.1), cost_ratios
+
+
+@pytest.mark.parametrize("shared", [False, True], ids=["own-los", "shared-los"])
+def test_mean_at_T_has_the_discrete_mean_and_variance(shared):
+    """Linear dynamics: the empirical mean follows the same Euler scheme with noise
+    ``D dWbar + D0 dW0``, ``dWbar ~ N(0, dt/N)``, so ``E xbar_K = m_K`` and
+    ``Cov xbar_K = P_K`` with ``P_{i+1} = F_i P_i F_i' + (D D'/N + D0 D0') dt``,
+    ``P_0 = Sigma0 / N``. z-test for the mean, chi-square test for each variance, alpha = 1e-3."""
+    Sigma0 = np.diag([1.5, 0.0]) if shared else np.array([[1.5, 0.4], [0.4, 0.8]])
+    model = paper(shared, Sigma0=Sigma0)
+    N, R, K = 10, 400, 40
+    res = simulate(model, "mfg", n_agents=N, replicates=R, steps=K, rng=SEED, threads=2)
+    dt = model.T / K
+    Kg, Lg, kg = build_policy(model, "mfg").sample(np.arange(K) * dt)
+    m, P = model.x0.copy(), model.Sigma0 / N
+    noise = (model.D @ model.D.T / N + model.D0 @ model.D0.T) * dt
+    for i in range(K):
+        F = np.eye(2) + dt * (model.A + model.Gamma - model.B @ Kg[i] - model.B @ Lg[i])
+        m = F @ m - dt * model.B @ kg[i]
+        P = F @ P @ F.T + noise
+    alpha = 1e-3
+    z = (res.mean_T.mean(axis=0) - m) / np.sqrt(np.diag(P) / R)
+    assert np.all(np.abs(z) < stats.norm.ppf(1 - alpha / 2)), f"z = {z} (seed {SEED})"
+    chi2 = (R - 1) * res.mean_T.var(axis=0, ddof=1) / np.diag(P)
+    lo, hi = stats.chi2.ppf([alpha / 2, 1 - alpha / 2], R - 1)
+    assert np.all((chi2 > lo) & (chi2 < hi)), f"chi2 = {chi2}, bounds ({lo:.1f}, {hi:.1f}) (seed {SEED})"
+
+
+# ----------------------------------------------------------------------------- shared LoS
+def test_shared_los_is_one_process_per_replicate():
+    model = paper(True)
+    N, R, K = 6, 3, 20
+    res = simulate(model, "mfg", n_agents=N, replicates=R, steps=K, rng=SEED, return_final_states=True)
+    los = res.final_states[..., 1]
+    assert np.all(los == los[:, :1]), "agents of one replicate see different LoS states"
+    assert np.unique(los[:, 0]).size == R, "replicates share a LoS path"
+    assert np.all(res.mean_T[:, 1] == los[:, 0])
+    assert np.unique(res.final_states[..., 0]).size == N * R
+    # one own normal per agent and step (pointing noise) plus one common normal: not 2N
+    assert res.normals == R * K * (N + 1)
+    assert simulate(paper(False), "mfg", n_agents=N, replicates=R, steps=K, rng=SEED).normals == R * K * 2 * N
+
+
+# ----------------------------------------------------------------------------- reproducibility
+@pytest.mark.parametrize("n_agents", [7, CHUNK + 5], ids=["one-chunk", "two-chunks"])
+def test_bitwise_identical_for_one_and_two_threads(n_agents):
+    model = paper(True, Sigma0=np.diag([0.5, 0.0]))
+    policy = build_policy(model, "mfg")
+    deviator = policy.shifted(dk=[2.0], name="deviator")
+    R, K = (9, 12) if n_agents < CHUNK else (2, 4)
+    kw = dict(n_agents=n_agents, replicates=R, steps=K, rng=SEED, coupling=True, deviator=deviator, save_every=2)
+    one = simulate(model, policy, threads=1, **kw)
+    two = simulate(model, policy, threads=2, **kw)
+    assert_bitwise(one, two, context=f"between threads=1 and threads=2, N={n_agents}")
+
+
+def test_one_batch_equals_two_halves():
+    model = paper(Sigma0=np.diag([1.0, 0.5]))
+    kw = dict(n_agents=5, steps=15, rng=SEED, coupling=True, save_every=3)
+    whole = simulate(model, "mfc-feedback", replicates=8, **kw)
+    first = simulate(model, "mfc-feedback", replicates=4, threads=2, **kw)
+    second = simulate(model, "mfc-feedback", replicates=4, replicate_offset=4, **kw)
+    joined = concat_results([first, second])
+    assert_bitwise(whole, joined, context="between one batch and two halves")
+    assert joined.replicates == 8 and joined.replicate_offset == 0
+    with pytest.raises(SimulationError, match="replicate_offset"):
+        concat_results([second, first])
+
+
+def test_rng_accepts_none_int_and_generator():
+    model = paper()
+    kw = dict(n_agents=3, replicates=2, steps=4)
+    a = simulate(model, "mfg", rng=np.random.default_rng(5), **kw)
+    b = simulate(model, "mfg", rng=np.random.default_rng(5), **kw)
+    assert a.seed == b.seed and np.array_equal(a.cost, b.cost)
+    c = simulate(model, "mfg", rng=a.seed, **kw)
+    assert np.array_equal(a.cost, c.cost)
+    d = simulate(model, "mfg", rng=None, **kw)
+    assert isinstance(d.seed, int) and np.array_equal(simulate(model, "mfg", rng=d.seed, **kw).cost, d.cost)
+    with pytest.raises(SimulationError, match="rng"):
+        simulate(model, "mfg", rng="seven", **kw)
+
+
+# ----------------------------------------------------------------------------- errors
+def test_bad_inputs_raise_with_the_field_name():
+    model = paper()
+    ok = dict(n_agents=3, replicates=2, steps=4)
+    for field, value in (("n_agents", 1), ("replicates", 0), ("steps", 0), ("threads", 0), ("save_every", 0),
+                         ("n_agents", 2.5), ("replicate_offset", -1)):
+        with pytest.raises(SimulationError, match=field):
+            simulate(model, "mfg", **{**ok, field: value})
+    with pytest.raises(ModelError, match="policy"):
+        simulate(model, "nash", **ok)
+    with pytest.raises(SimulationError, match=r"\(m, n\)"):
+        simulate(model, AffinePolicy.constant(np.zeros((1, 3))), **ok)
+    bad = AffinePolicy.constant([[np.nan, 0.0]], name="broken")
+    with pytest.raises(ModelError, match="gain K"):
+        simulate(model, bad, **ok)
+    with pytest.raises(ModelError, match="deviator"):
+        simulate(model, "mfg", deviator=bad, **ok)
+    with pytest.raises(SimulationError, match="dW"):
+        simulate(model, "mfg", noise={"dW": np.zeros((2, 4, 3, 1))}, **ok)
+    with pytest.raises(SimulationError, match="x_init"):
+        shared = paper(True)
+        simulate(shared, "mfg", noise={"dW": np.zeros((2, 4, 3, 1)), "dW0": np.zeros((2, 4, 1)),
+                                        "x_init": np.zeros((2, 3, 2))}, **ok)
+    assert issubclass(SimulationError, BeamswarmError)
+
+
+@pytest.mark.parametrize("n_agents", [2, CHUNK + 1], ids=["one-chunk", "two-chunks"])
+def test_overflow_is_detected_and_the_step_reported(n_agents):
+    """x_i = 40 (1 + a dt)^i without noise or control: the first i with x_i > 1e150 is known."""
+    a, T, K = 1e10, 20.0, 20
+    model = paper(A=a * np.eye(2), Gamma=np.zeros((2, 2)), D=np.zeros((2, 1)), T=T, x0=[40.0, 40.0])
+    first = next(i for i in range(K + 1) if 40.0 * (1.0 + a * T / K) ** i > kn.OVERFLOW)
+    zero = AffinePolicy.constant(np.zeros((1, 2)), name="zero")
+    with pytest.raises(SimulationError, match=rf"state overflowed at step {first} \(t={first * T / K:g}\) "
+                                              r"in replicate 0: the closed loop is unstable"):
+        simulate(model, zero, n_agents=n_agents, replicates=1, steps=K, rng=SEED)
+
+
+# ----------------------------------------------------------------------------- outputs
+def test_result_summaries_and_long_table():
+    model = paper(True)
+    res = simulate(model, "mfg-feedback", n_agents=4, replicates=5, steps=10, rng=SEED, coupling=True)
+    assert res.cost_stderr == pytest.approx(np.std(res.cost, ddof=1) / math.sqrt(5))
+    assert res.save_times[0] == 0.0 and res.save_times[-1] == pytest.approx(model.T)
+    np.testing.assert_allclose(res.cost_gap, res.cost - res.twin_cost)
+    np.testing.assert_allclose(res.theta_mean[:, 0], res.mean_avg[:, 0] - res.mean_avg[:, 1])
+    assert np.all((res.power_mean > 0) & (res.power_mean <= 1))
+    df = res.to_pandas()
+    assert list(df.columns) == ["quantity", "replicate", "time", "component", "value"]
+    S = res.save_times.size
+    assert (df["quantity"] == "mean").sum() == 2 * S
+    assert (df["quantity"] == "cost").sum() == 5
+    assert "chaos at T" in res.summary()
+
+
+def test_policy_name_and_default_steps():
+    model = paper(D=np.zeros((2, 1)))
+    res = simulate(model, "mfc", n_agents=2, replicates=1, rng=SEED)
+    assert res.steps == 1000 and res.policy == "mfc"
+
+
+# ----------------------------------------------------------------------------- CLI and bench
+def test_cli_simulate_json(capsys):
+    from beamswarm.cli import main
+
+    path = ROOT / "scenarios" / "paper.toml"
+    if not path.exists():
+        pytest.skip("scenarios/paper.toml is not there")
+    rc = main(["simulate", str(path), "--agents", "20", "--replicates", "3", "--steps", "20", "--seed", "4",
+               "--threads", "2", "--coupling", "--json"])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("n_agents", "replicates", "steps", "seed", "policy", "cost_mean", "cost_stderr", "cost_mean_field",
+                "mean_T", "agent_steps_per_s", "chaos_T"):
+        assert key in out, key
+    assert out["n_agents"] == 20 and out["seed"] == 4 and len(out["mean_T"]) == 2
+    assert main(["simulate", str(path), "--agents", "20", "--replicates", "2", "--steps", "5"]) == 0
+    assert "mean field value" in capsys.readouterr().out
+    assert main(["simulate", str(path), "--agents", "1", "--replicates", "2"]) == 2
+    assert "n_agents" in capsys.readouterr().err
+
+
+def test_bench_smoke(capsys):
+    from beamswarm.cli import main
+
+    assert main(["bench", "--agents", "300", "--steps", "4", "--threads", "2", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert {r["model"] for r in out["rows"]} == {"paper", "shared_los"}
+    row = out["rows"][0]
+    for key in ("engine_agent_steps_per_s", "numpy_agent_steps_per_s", "rng_normals_per_s", "engine_over_numpy",
+                "engine_over_rng", "engine_peak_mb"):
+        assert row[key] > 0, key
+
+
+def test_bench_numpy_baseline_is_the_same_scheme():
+    """Without noise both are deterministic: the baseline reproduces the engine's cost and power."""
+    from beamswarm.engine.bench import numpy_euler
+
+    model = paper(D=np.zeros((2, 1)), Sigma0=np.zeros((2, 2)))
+    policy = build_policy(model, "mfg")
+    res = simulate(model, policy, n_agents=3, replicates=1, steps=10, rng=SEED, save_every=1)
+    cost, power = numpy_euler(model, policy, n_agents=3, steps=10, rng=np.random.default_rng(SEED), save_every=1)
+    assert cost == pytest.approx(res.cost[0], rel=1e-12)
+    assert power == pytest.approx(res.power_mean[-1], rel=1e-9)
+
+
+def test_analysis_script_smoke(monkeypatch, capsys):
+    script = ROOT / "analysis" / "bench_engine.py"
+    monkeypatch.setattr(sys, "argv", [str(script), "--agents", "300", "--steps", "3", "--threads", "1"])
+    with pytest.raises(SystemExit) as exc:
+        runpy.run_path(str(script), run_name="__main__")
+    assert exc.value.code == 0
+    assert "engine benchmark" in capsys.readouterr().out

@@ -1,0 +1,125 @@
+"""Sweeps: resumable and order independent; the variance-reduced gap is unbiased and resolves the gap."""
+
+import math
+
+import numpy as np
+import pytest
+
+from beamswarm.engine import simulate
+from beamswarm.exact import exact_cost
+from beamswarm.policy import build_policy
+from beamswarm.sweep import SweepError, gap_control_variate, joint_gap_test, load_sweep, point_seed, run_sweep
+from beamswarm.sweep.stats import fit_power_law, z_quantile
+from conftest import scenario_model
+
+ALPHA = 0.01   # family-wise level of the statistical checks in this module (Bonferroni within each test)
+
+
+def test_interrupt_and_resume_gives_the_same_table(root, tmp_path):
+    scen = root / "scenarios" / "scalar.toml"
+    kw = dict(agents=[2, 3, 5], replicates=12, steps=10, seed=3, batch_size=6)
+    run_sweep(scen, out=tmp_path / "whole", **kw)
+
+    class Stop(Exception):
+        pass
+
+    def stop(N, b):
+        raise Stop
+
+    with pytest.raises(Stop):
+        run_sweep(scen, out=tmp_path / "cut", _after_batch=stop, **kw)
+    assert len(load_sweep(tmp_path / "cut")) == 0          # one of six batches done, no complete point yet
+    assert len(list((tmp_path / "cut" / "points").glob("*.npz"))) == 1
+    run_sweep(scen, out=tmp_path / "cut", **kw)
+    whole = (tmp_path / "whole" / "sweep.csv").read_bytes()
+    assert (tmp_path / "cut" / "sweep.csv").read_bytes() == whole
+
+
+def test_point_independent_of_other_points(root, tmp_path):
+    scen = root / "scenarios" / "scalar.toml"
+    a = run_sweep(scen, agents=[5, 2], replicates=8, steps=10, seed=9, out=tmp_path / "a")
+    b = run_sweep(scen, agents=[2], replicates=8, steps=10, seed=9, out=tmp_path / "b")
+    assert a[a.N == 2].reset_index(drop=True).equals(b)
+    assert point_seed(9, 2, 0) != point_seed(9, 5, 0) != point_seed(9, 2, 1)
+
+
+def test_other_settings_refused(root, tmp_path):
+    scen = root / "scenarios" / "scalar.toml"
+    run_sweep(scen, agents=[2], replicates=4, steps=5, out=tmp_path)
+    with pytest.raises(SweepError, match="other settings"):
+        run_sweep(scen, agents=[2], replicates=4, steps=6, out=tmp_path)
+    with pytest.raises(SweepError, match="agents"):
+        run_sweep(scen, agents=[1], replicates=4, steps=5, out=tmp_path / "x")
+
+
+@pytest.fixture(scope="module")
+def coupled_runs():
+    """Paper model, mfg policy, K = 50: per-replicate naive and variance-reduced gaps at N = 10, 100."""
+    model = scenario_model("paper")
+    pol = build_policy(model, "mfg")
+    K, R = 50, 800
+    J_inf = exact_cost(model, pol, n_agents=math.inf, steps=K).J_population
+    out = {}
+    for N, seed in ((10, 101), (100, 102)):
+        res = simulate(model, pol, n_agents=N, replicates=R, steps=K, rng=seed, coupling=True, save_every=1)
+        naive = res.cost - res.twin_cost
+        ell = gap_control_variate(model, pol, steps=K, mean_paths=res.mean_paths)
+        exact = exact_cost(model, pol, n_agents=N, steps=K).J_population - J_inf
+        out[N] = (naive, ell, exact, seed)
+    return out
+
+
+def test_control_variate_estimator_unbiased(coupled_runs):
+    """z-tests of the variance-reduced gap against the exact gap, Bonferroni over the N's (alpha 0.01)."""
+    z_crit = z_quantile(1 - ALPHA / len(coupled_runs))
+    for N, (naive, ell, exact, seed) in coupled_runs.items():
+        g = naive - ell
+        z = (g.mean() - exact) / (g.std(ddof=1) / np.sqrt(g.size))
+        assert abs(z) <= z_crit, f"N={N} seed={seed}: gap {g.mean():.6g} vs exact {exact:.6g}, z={z:.2f}"
+        # the control variate itself has mean zero
+        z_ell = ell.mean() / (ell.std(ddof=1) / np.sqrt(ell.size))
+        assert abs(z_ell) <= z_crit, f"N={N} seed={seed}: control variate mean z={z_ell:.2f}"
+
+
+def test_control_variate_resolves_the_gap(coupled_runs):
+    """The 95% CI half-width is a fraction of the gap, and the standard error falls like 1/N.
+
+    The naive pathwise difference has a standard deviation O(N^{-1/2}); after the control
+    variate it is O(1/N), like the gap: the slope of its log standard error in log N is -1,
+    against -1/2 for the naive estimator (two N a decade apart; the slope's sampling error at
+    R = 800 is about sqrt(2) * 0.025 / ln 10, far below the 0.5 that separates the two).
+    """
+    (n1, (a1, e1, x1, _)), (n2, (a2, e2, x2, _)) = sorted(coupled_runs.items())
+    sd = lambda v: v.std(ddof=1)
+    slope_cv = np.log(sd(a2 - e2) / sd(a1 - e1)) / np.log(n2 / n1)
+    slope_naive = np.log(sd(a2) / sd(a1)) / np.log(n2 / n1)
+    assert abs(slope_cv + 1.0) < 0.25 and abs(slope_naive + 0.5) < 0.25
+    for naive, ell, exact, _ in coupled_runs.values():
+        g = naive - ell
+        assert 1.96 * sd(g) / np.sqrt(g.size) < 0.2 * abs(exact)
+
+
+def test_joint_gap_test_and_fit():
+    import pandas as pd
+
+    t = pd.DataFrame({"gap_mean": [1.0, 0.5], "gap_exact": [1.01, 0.5], "gap_stderr": [0.01, 0.01]})
+    ok, z_crit, z = joint_gap_test(t, alpha=0.05)
+    assert ok and z_crit == pytest.approx(2.2414, abs=1e-3)
+    t.loc[0, "gap_mean"] = 1.2
+    assert not joint_gap_test(t)[0]
+    N = np.array([2.0, 20.0, 200.0])
+    fit = fit_power_law(N, 3.0 / N, 0.01 * 3.0 / N)
+    assert fit.slope == pytest.approx(-1.0, abs=1e-12)
+
+
+def test_sweep_cli_and_plots(root, tmp_path, capsys):
+    from beamswarm.cli import main
+
+    out = tmp_path / "s"
+    assert main(["sweep", str(root / "scenarios" / "scalar.toml"), "--agents", "2,4,8", "--replicates", "10",
+                 "--steps", "8", "--out", str(out), "--plot"]) == 0
+    text = capsys.readouterr().out
+    assert "sweep.csv" in text
+    for name in ("cost_vs_N", "gap_vs_N", "exploitability_vs_N", "chaos_vs_N", "mean_over_time"):
+        assert (out / f"{name}.png").stat().st_size > 5000
+    assert main(["plot", str(out)]) == 0

@@ -1,0 +1,212 @@
+"""Statistical validation of the Monte Carlo engine against the exact finite-N theory.
+
+Every check compares :func:`beamswarm.engine.simulate` at ``K`` Euler steps with the exact
+expectation of the *same* Euler-Maruyama estimator at the same ``K``
+(:func:`beamswarm.exact.exact_cost` with ``steps=K``; the best response of the Euler scheme,
+:func:`beamswarm.exact.best_response` with ``steps=K``). There is no discretization bias, so
+under a correct engine every statistic below has its stated null distribution exactly
+(chi-square) or up to the central limit theorem over ``R`` independent replicates (z).
+
+Cases: the paper model under ``mfg`` and its shared-LoS variant (``D = [[sqrt .5], [0]]``,
+``D0 = [[0], [sqrt .5]]``, ``shared = (False, True)``, common noise) under ``mfg-feedback``,
+each at ``N`` in {2, 5, 20}, ``K = 50`` steps. Per case, nine hypotheses:
+
+1. per-agent average cost: z-test of the replicate mean against ``J_population``;
+2. agent 0's cost: z-test against ``J_agent0``;
+3. ``E xbar_T``: ``R (m - mu)' Sigma^+ (m - mu) ~ chi2(rank Sigma)`` with the exact mean and
+   covariance of the Gaussian empirical mean (an exact test);
+4. ``N E|xbar_T - eta_T|^2``: z-test of the replicate mean of ``V = |xbar_T - eta_T|^2`` with
+   its exact variance ``2 tr(Sigma^2) + 4 b'Sigma b`` (``b = E xbar_T - eta_T``);
+5. ``E |theta_T|^2`` (agent average) and 6. the attenuation factor at ``T``: z-tests with the
+   sample standard deviation;
+7. the deviator's gain: agent 0 switches to the exact Euler best response with the same seed
+   (common random numbers); the paired z-test of the gain against ``eps_N`` (Euler);
+8. agent 0's cost under the best response against ``J_best``, and 9. the population cost
+   with agent 0 deviating, z-tests.
+
+Family-wise error: ``FAMILY_ALPHA = 0.01`` over all ``N_HYPOTHESES = 54`` p-values of the
+default run, controlled by Bonferroni: a p-value is rejected below
+``FAMILY_ALPHA / N_HYPOTHESES`` (about 1.9e-4, |z| > 3.74). So a correct engine fails this
+module with probability at most 1% (for the fixed seeds: deterministically passes or not).
+The ``slow`` test checks the calibration itself: over many seeds the rejection rate of the
+single-test level ``ALPHA_SINGLE = 0.05`` is within a binomial bound of 0.05.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from beamswarm.engine import simulate
+from beamswarm.exact import best_response, exact_cost
+from beamswarm.model import LQModel
+
+FAMILY_ALPHA = 0.01
+N_HYPOTHESES = 54
+ALPHA = FAMILY_ALPHA / N_HYPOTHESES
+STEPS = 50
+REPLICATES = 1000
+CASES = [  # (model, policy, N, seed)
+    ("paper", "mfg", 2, 101), ("paper", "mfg", 5, 102), ("paper", "mfg", 20, 103),
+    ("paper-shared", "mfg-feedback", 2, 201), ("paper-shared", "mfg-feedback", 5, 202),
+    ("paper-shared", "mfg-feedback", 20, 203),
+]
+IDS = [f"{m}-{p}-N{N}" for m, p, N, _ in CASES]
+
+
+def paper_model(shared=False):
+    kw = dict(
+        A=np.diag([1.5, 1.0]), B=[[1.0], [0.0]], Gamma=np.eye(2), D=np.sqrt(0.5) * np.eye(2),
+        D0=np.zeros((2, 0)), Q=np.diag([90.0, 30.0]), Qbar=np.diag([10.0, 5.0]), Q_T=np.eye(2),
+        Qbar_T=np.diag([4.5, 2.5]), R=[[130.0]], S=np.eye(2), S_T=np.eye(2), x0=[40.0, 20.0],
+        Sigma0=np.zeros((2, 2)), T=1.0, C=[[1.0, -1.0]], divergence=10.0, name="paper",
+    )
+    if shared:
+        kw.update(D=[[math.sqrt(0.5)], [0.0]], D0=[[0.0], [math.sqrt(0.5)]], shared=(False, True),
+                  name="paper-shared")
+    return LQModel(**kw)
+
+
+MODELS = {"paper": paper_model(), "paper-shared": paper_model(shared=True)}
+
+
+# --------------------------------------------------------------------------- tests of a null
+def z_pvalue(samples, expected):
+    """Two-sided p-value of the z-test of ``mean(samples) == expected`` (sample std)."""
+    samples = np.asarray(samples, dtype=float)
+    z = (samples.mean() - expected) / (samples.std(ddof=1) / math.sqrt(samples.size))
+    return z, 2.0 * stats.norm.sf(abs(z))
+
+
+def z_pvalue_known_var(samples, expected, variance):
+    samples = np.asarray(samples, dtype=float)
+    z = (samples.mean() - expected) / math.sqrt(variance / samples.size)
+    return z, 2.0 * stats.norm.sf(abs(z))
+
+
+def chi2_mean_pvalue(samples, mu, Sigma):
+    """Exact test of ``E x = mu`` for iid ``x ~ N(mu, Sigma)`` rows (Sigma known, maybe singular)."""
+    samples = np.asarray(samples, dtype=float)
+    R = samples.shape[0]
+    lam, V = np.linalg.eigh(Sigma)
+    keep = lam > 1e-10 * max(1.0, lam.max())
+    d = (samples.mean(axis=0) - mu) @ V[:, keep]
+    chi = R * float(np.sum(d ** 2 / lam[keep]))
+    return chi, float(stats.chi2.sf(chi, keep.sum()))
+
+
+def _msg(case, what, stat, p, extra=""):
+    name, pol, N, seed = case
+    return (f"{what}: {name}/{pol} N={N} K={STEPS} R={REPLICATES} seed={seed}: statistic {stat:.4g}, "
+            f"p = {p:.3g} < alpha = {ALPHA:.3g} (family {FAMILY_ALPHA}, Bonferroni over {N_HYPOTHESES}) {extra}")
+
+
+# --------------------------------------------------------------------------- runs (cached)
+@lru_cache(maxsize=None)
+def _conform(case):
+    name, pol, N, seed = case
+    md = MODELS[name]
+    res = simulate(md, pol, n_agents=N, replicates=REPLICATES, steps=STEPS, rng=seed, save_every=STEPS)
+    return res, exact_cost(md, pol, n_agents=N, steps=STEPS)
+
+
+@lru_cache(maxsize=None)
+def _deviate(case):
+    name, pol, N, seed = case
+    md = MODELS[name]
+    br = best_response(md, pol, n_agents=N, steps=STEPS)
+    res = simulate(md, pol, n_agents=N, replicates=REPLICATES, steps=STEPS, rng=seed, save_every=STEPS,
+                   deviator=br.policy)
+    return res, br, exact_cost(md, pol, n_agents=N, steps=STEPS, deviator=br.policy)
+
+
+# --------------------------------------------------------------------------- the suite
+@pytest.mark.parametrize("case", CASES, ids=IDS)
+def test_costs_match_exact_euler_expectation(case):
+    res, ex = _conform(case)
+    z, p = z_pvalue(res.cost, ex.J_population)
+    assert p >= ALPHA, _msg(case, "per-agent cost", z, p, f"MC {res.cost_mean:.6g} vs exact {ex.J_population:.6g}")
+    z, p = z_pvalue(res.cost_agent0, ex.J_agent0)
+    assert p >= ALPHA, _msg(case, "agent-0 cost", z, p, f"MC {res.cost_agent0_mean:.6g} vs exact {ex.J_agent0:.6g}")
+
+
+@pytest.mark.parametrize("case", CASES, ids=IDS)
+def test_empirical_mean_matches_exact_law(case):
+    res, ex = _conform(case)
+    N = case[2]
+    chi, p = chi2_mean_pvalue(res.mean_T, ex.mean[-1], ex.mean_cov[-1])
+    assert p >= ALPHA, _msg(case, "E xbar_T (chi-square)", chi, p)
+    b = ex.mean[-1] - ex.eta[-1]
+    Sig = ex.mean_cov[-1]
+    V = np.sum((res.mean_T - ex.eta[-1]) ** 2, axis=1)
+    var_V = 2.0 * np.sum(Sig * Sig) + 4.0 * b @ Sig @ b
+    z, p = z_pvalue_known_var(V, ex.mean_error[-1], var_V)
+    assert p >= ALPHA, _msg(case, "N E|xbar_T - eta_T|^2", z, p,
+                            f"MC {N * V.mean():.5g} vs exact {N * ex.mean_error[-1]:.5g}")
+
+
+@pytest.mark.parametrize("case", CASES, ids=IDS)
+def test_tracking_error_and_power_match_exact(case):
+    res, ex = _conform(case)
+    assert res.save_times[-1] == pytest.approx(ex.times[-1])
+    z, p = z_pvalue(res.theta_sq_paths[:, -1], ex.theta_msq[-1])
+    assert p >= ALPHA, _msg(case, "E|theta_T|^2", z, p)
+    z, p = z_pvalue(res.power_paths[:, -1], ex.attenuation[-1])
+    assert p >= ALPHA, _msg(case, "attenuation at T", z, p)
+
+
+@pytest.mark.parametrize("case", CASES, ids=IDS)
+def test_deviation_gain_matches_exact_exploitability(case):
+    conform, _ = _conform(case)
+    dev, br, ex_dev = _deviate(case)
+    gain = conform.cost_agent0 - dev.cost_agent0  # same seed: common random numbers
+    z, p = z_pvalue(gain, br.epsilon)
+    assert p >= ALPHA, _msg(case, "deviation gain vs eps_N", z, p, f"MC {gain.mean():.5g} vs exact {br.epsilon:.5g}")
+    z, p = z_pvalue(dev.cost_agent0, br.J_best)
+    assert p >= ALPHA, _msg(case, "best-response cost", z, p)
+    z, p = z_pvalue(dev.cost, ex_dev.J_population)
+    assert p >= ALPHA, _msg(case, "per-agent cost with a deviator", z, p)
+
+
+def test_hypothesis_count_is_the_stated_one():
+    """Bonferroni is only as good as the count: 9 p-values per case."""
+    assert N_HYPOTHESES == 9 * len(CASES)
+
+
+def test_the_suite_has_power_against_a_discretization_bias():
+    """The same z-statistic against the continuous-time cost (biased by O(dt)) must reject."""
+    case = CASES[1]
+    res, _ = _conform(case)
+    md = MODELS[case[0]]
+    cont = exact_cost(md, case[1], n_agents=case[2]).J_population
+    z, p = z_pvalue(res.cost, cont)
+    assert p < 1e-12, f"seed={case[3]}: z = {z:.3g} against the continuous cost should be far out"
+
+
+# --------------------------------------------------------------------------- calibration
+@pytest.mark.slow
+def test_rejection_rate_is_alpha_over_many_seeds():
+    """Over ``SEEDS`` independent seeds, the single-test level ``ALPHA_SINGLE`` tests reject at
+    a rate whose count lies in the central 99.8% binomial interval (for each of the two tests:
+    the exact chi-square of ``E xbar_T``, and the z-test of the per-agent cost)."""
+    ALPHA_SINGLE, SEEDS = 0.05, 400
+    md = MODELS["paper-shared"]
+    N, K, R = 5, 20, 400
+    ex = exact_cost(md, "mfg-feedback", n_agents=N, steps=K)
+    rejections = {"mean": [], "cost": []}
+    for seed in range(10_000, 10_000 + SEEDS):
+        res = simulate(md, "mfg-feedback", n_agents=N, replicates=R, steps=K, rng=seed, save_every=K)
+        if chi2_mean_pvalue(res.mean_T, ex.mean[-1], ex.mean_cov[-1])[1] < ALPHA_SINGLE:
+            rejections["mean"].append(seed)
+        if z_pvalue(res.cost, ex.J_population)[1] < ALPHA_SINGLE:
+            rejections["cost"].append(seed)
+    lo, hi = stats.binom.ppf([0.001, 0.999], SEEDS, ALPHA_SINGLE)
+    for what, seeds in rejections.items():
+        assert lo <= len(seeds) <= hi, (
+            f"{what}: {len(seeds)} of {SEEDS} seeds rejected at alpha={ALPHA_SINGLE}, "
+            f"expected in [{lo:.0f}, {hi:.0f}]; rejecting seeds {seeds}"
+        )
