@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import json
 import math
 import runpy
@@ -111,20 +112,39 @@ def reference_loop(model, policy, deviator, noise, N, K):
     return {k: np.array(v) for k, v in out.items()}
 
 
-@pytest.mark.parametrize("shared", [False, True], ids=["own-los", "shared-los"])
-def test_reproduces_reference_loop_with_injected_noise(shared):
+def generic_model():
+    """Three states, two controls, three own and two common noises: the generic kernels."""
+    g = np.random.default_rng(7)
+    Q = np.diag([2.0, 1.0, 3.0])
+    return LQModel(A=0.3 * g.standard_normal((3, 3)), B=g.standard_normal((3, 2)),
+                   Gamma=0.2 * g.standard_normal((3, 3)), D=0.5 * g.standard_normal((3, 3)), D0=0.3 * g.standard_normal((3, 2)), Q=Q, Qbar=0.5 * Q, Q_T=Q,
+                   Qbar_T=Q, R=np.eye(2), S=0.5 * np.eye(3), S_T=np.eye(3), x0=[1.0, -2.0, 0.5],
+                   Sigma0=0.2 * np.eye(3), T=1.0, C=g.standard_normal((2, 3)), divergence=3.0, name="generic")
+
+
+@pytest.mark.parametrize("case", ["own-los", "shared-los", "generic"])
+def test_reproduces_reference_loop_with_injected_noise(case):
     """N=3, K=5, a deviator, common noise, coupling: every output to 1e-12 (relative)."""
-    if shared:
+    if case == "shared-los":
         model = paper(True, Gamma=[[0.5, 0.2], [0.0, 0.3]], D0=[[0.3], [math.sqrt(0.5)]],
                       Sigma0=np.diag([2.0, 0.0]))
-    else:
+    elif case == "own-los":
         model = paper(False, Gamma=[[0.5, 0.2], [0.1, 0.3]], D0=[[0.3], [0.2]], Sigma0=[[2.0, 0.3], [0.3, 1.0]])
-    policy = build_policy(model, "mfg-feedback")
-    deviator = policy.shifted(dK=[[0.5, -0.2]], dL=[[0.1, 0.0]], dk=[1.0], name="deviator")
+    else:
+        model = generic_model()
+    if case == "generic":
+        g = np.random.default_rng(8)
+        policy = AffinePolicy.constant(g.standard_normal((2, 3)), g.standard_normal((2, 3)), g.standard_normal(2),
+                                       name="random")
+    else:
+        policy = build_policy(model, "mfg-feedback")
+    deviator = policy.shifted(dK=0.1 * np.ones((model.m, model.n)), dL=0.1 * np.ones((model.m, model.n)),
+                              dk=np.ones(model.m), name="deviator")
+    shared = np.array(model.shared, dtype=bool)
     N, K, R = 3, 5, 2
     g = np.random.default_rng(SEED)
     dt = model.T / K
-    x_init = model.x0 + g.standard_normal((R, N, 2)) * np.array([1.0, 0.0 if shared else 1.0])
+    x_init = model.x0 + g.standard_normal((R, N, model.n)) * ~shared
     noise = {"dW": g.standard_normal((R, K, N, model.q)) * math.sqrt(dt),
              "dW0": g.standard_normal((R, K, model.q0)) * math.sqrt(dt), "x_init": x_init}
     ref = reference_loop(model, policy, deviator, noise, N, K)
@@ -162,10 +182,11 @@ def test_unrolled_kernels_match_generic_kernel_bitwise():
             for update, save in ((True, False), (True, True), (False, True)):
                 x1, y1, x2, y2 = x.copy(), y.copy(), x.copy(), y.copy()
                 p1, p2 = np.zeros((1, 2, kn.part_width(no))), np.zeros((1, 2, kn.part_width(no)))
-                args = (1, rows, z, 1, own, mats, dims, Phi, Phiy, 2, work, 2.0, coupling, update, save)
                 status = np.full(1, -1)
-                kn.chunk_pass_generic(x1, y1, *args, p1, 1, status)
-                kn.chunk_pass(x2, y2, *args, p2, 1, status)
+                kn.pass_generic(x1, y1, 0, 1, 1, rows, z, 0, 1, own, mats, qo, p, Phi, Phiy, 2, work, 2.0, coupling,
+                                update, save, p1, 1, status)
+                kn.chunk_pass(x2, y2, 1, rows, z, 1, own, mats, dims, Phi, Phiy, 2, work, 2.0, coupling, update, save,
+                              p2, 1, status)
                 assert np.array_equal(x1, x2) and np.array_equal(y1, y2) and np.array_equal(p1, p2), (no, qo)
                 assert np.any(p1 != 0.0)
 
@@ -218,6 +239,31 @@ def test_mean_at_T_has_the_discrete_mean_and_variance(shared):
     assert np.all((chi2 > lo) & (chi2 < hi)), f"chi2 = {chi2}, bounds ({lo:.1f}, {hi:.1f}) (seed {SEED})"
 
 
+@pytest.mark.parametrize("n_agents", [5, CHUNK + 3], ids=["one-chunk", "two-chunks"])
+def test_empirical_mean_follows_the_averaged_increments(n_agents):
+    """With given increments the empirical mean obeys, exactly, the Euler recursion of the mean
+    driven by the agents' average increment: ``xbar' = F_i xbar - B k_i dt + D mean_k(dW^k) +
+    D0 dW0``, ``F_i = I + dt (A + Gamma - B K_i - B L_i)``; so every agent's draw must be used
+    once, in its step (checked to rounding, in both drivers)."""
+    model = paper(Gamma=[[0.5, 0.2], [0.1, 0.3]], D0=[[0.3], [0.2]])
+    R, K = 2, 3
+    dt = model.T / K
+    g = np.random.default_rng(SEED)
+    noise = {"dW": g.standard_normal((R, K, n_agents, 2)) * math.sqrt(dt),
+             "dW0": g.standard_normal((R, K, 1)) * math.sqrt(dt),
+             "x_init": model.x0 + g.standard_normal((R, n_agents, 2))}
+    res = simulate(model, "mfg-feedback", n_agents=n_agents, replicates=R, steps=K, save_every=1, noise=noise,
+                   threads=2)
+    Kg, Lg, kg = build_policy(model, "mfg-feedback").sample(np.arange(K) * dt)
+    xbar = noise["x_init"].mean(axis=1)
+    for i in range(K):
+        np.testing.assert_allclose(res.mean_paths[:, i], xbar, rtol=1e-10, atol=1e-10)
+        F = np.eye(2) + dt * (model.A + model.Gamma - model.B @ Kg[i] - model.B @ Lg[i])
+        xbar = (xbar @ F.T - dt * model.B @ kg[i] + noise["dW"][:, i].mean(axis=1) @ model.D.T
+                + noise["dW0"][:, i] @ model.D0.T)
+    np.testing.assert_allclose(res.mean_T, xbar, rtol=1e-10, atol=1e-10)
+
+
 # ----------------------------------------------------------------------------- shared LoS
 def test_shared_los_is_one_process_per_replicate():
     model = paper(True)
@@ -246,6 +292,19 @@ def test_bitwise_identical_for_one_and_two_threads(n_agents):
     assert_bitwise(one, two, context=f"between threads=1 and threads=2, N={n_agents}")
 
 
+def test_both_drivers_agree_bitwise():
+    """Two chunks: 8 replicates run whole per thread, 2 replicates run chunk-parallel; the common
+    replicates are bitwise equal (same per-chunk sums, combined in chunk order)."""
+    model = paper(True, Sigma0=np.diag([0.5, 0.0]))
+    kw = dict(n_agents=CHUNK + 5, steps=3, rng=SEED, coupling=True, save_every=1)
+    whole = simulate(model, "mfg", replicates=8, threads=2, **kw)
+    split = simulate(model, "mfg", replicates=2, threads=2, **kw)
+    for name in PER_REPLICATE:
+        a, b = getattr(whole, name), getattr(split, name)
+        if a is not None:
+            assert np.array_equal(a[:2], b), f"{name} differs between the drivers (seed {SEED})"
+
+
 def test_one_batch_equals_two_halves():
     model = paper(Sigma0=np.diag([1.0, 0.5]))
     kw = dict(n_agents=5, steps=15, rng=SEED, coupling=True, save_every=3)
@@ -257,6 +316,22 @@ def test_one_batch_equals_two_halves():
     assert joined.replicates == 8 and joined.replicate_offset == 0
     with pytest.raises(SimulationError, match="replicate_offset"):
         concat_results([second, first])
+
+
+def test_large_runs_keep_averages_only(monkeypatch):
+    """Past the size limit the save-grid paths are dropped, replicates are processed in
+    superblocks, and the averages and per-replicate scalars are unchanged."""
+    sim = importlib.import_module("beamswarm.engine.simulate")  # the module, not the function
+
+    model = paper(Sigma0=np.diag([1.0, 0.5]))
+    kw = dict(n_agents=4, replicates=10, steps=12, rng=SEED, coupling=True, save_every=3)
+    full = simulate(model, "mfg", **kw)
+    monkeypatch.setattr(sim, "_PATH_LIMIT", 3 * full.save_times.size * (model.n + 3))
+    small = simulate(model, "mfg", **kw)
+    assert small.mean_paths is None and small.chaos_paths is None
+    assert_bitwise(full, small, names=("cost", "cost_agent0", "mean_T", "twin_cost", "chaos_T_replicates"))
+    for name in AVERAGES:
+        np.testing.assert_allclose(getattr(small, name), getattr(full, name), rtol=1e-12, err_msg=name)
 
 
 def test_rng_accepts_none_int_and_generator():
@@ -326,6 +401,13 @@ def test_result_summaries_and_long_table():
     assert (df["quantity"] == "mean").sum() == 2 * S
     assert (df["quantity"] == "cost").sum() == 5
     assert "chaos at T" in res.summary()
+
+
+def test_progress_bar_on_a_terminal(monkeypatch, capsys):
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)
+    res = simulate(paper(), "mfg", n_agents=3, replicates=4, steps=10, rng=SEED, progress=True)
+    assert res.replicates == 4
+    assert "simulate N=3" in capsys.readouterr().err
 
 
 def test_policy_name_and_default_steps():

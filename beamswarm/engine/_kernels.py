@@ -29,13 +29,14 @@ The bulk update is the Euler-Maruyama step written as an affine map of the agent
 per step and ``c`` the drift at ``x_o = 0`` (it carries the running sum, the shared state and
 the common noise), computed once per replicate and step.
 
-Packed arrays and offsets
--------------------------
-In compiled code every array view, and every array passed through a call, costs reference
+Packed arrays, offsets and batches
+----------------------------------
+In compiled code every array view, and every array passed to a function, costs reference
 counting (atomic operations) that the compiler does not always remove; per replicate and step
-that would cost more than the arithmetic for small N. The hot code therefore works on a few
-packed arrays, addressed by integer offsets (``(array, row, offset)`` triples for vectors), and
-its helpers are inlined:
+that would cost more than the arithmetic for small N. So the replicate-level code works on a
+few packed arrays addressed by integer offsets (a vector is an ``(array, offset)`` pair
+meaning ``array[r, offset:]``), creates no views, and every kernel loops over a batch of
+replicates ``r0..r1-1`` itself, so that entering it costs once per step and batch. The arrays:
 
 ``mats`` (13, W, W)
     model matrices, zero padded, indexed by the ``MAT_*`` constants (``D0`` and ``Do`` already
@@ -98,10 +99,10 @@ def scratch_width(n: int, m: int, p: int) -> int:
     return max(n, m, p, 1)
 
 
-_INLINE = dict(cache=True, nogil=True, inline="always")
+_JIT = dict(cache=True, nogil=True)
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _st_offsets(n, no):
     """Offsets of ``xa, ya, mf, ref, S1, S2, refy, T1, T2, acc`` in a row of ``st``."""
     q = no * no
@@ -109,7 +110,7 @@ def _st_offsets(n, no):
     return 0, n, 2 * n, o, o + no, o + 2 * no, o + 2 * no + q, o + 3 * no + q, o + 4 * no + q, o + 4 * no + 2 * q
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _work_offsets(n, no):
     """Offsets of ``c, cy, ref', refy', xbar0, theta_c`` in a row of ``work``."""
     return 0, no, 2 * no, 3 * no, 4 * no, 4 * no + n
@@ -120,7 +121,7 @@ def _work_offsets(n, no):
 # status >= 0), so that entering it costs once per step and batch, not once per replicate.
 # Vectors are (array, offset) pairs addressing array[r, offset:offset + length].
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _drift(mats, gains, i, who, n, m, xv, xo, bv, bo, out, oo, r0, r1, status):
     """``out[r, oo:oo+n] = A x + B u + Gamma xbar``, ``u = -K x - L xbar - k`` (gains ``who``),
     with ``x = xv[r, xo:xo+n]`` and ``xbar = bv[r, bo:bo+n]``."""
@@ -142,7 +143,7 @@ def _drift(mats, gains, i, who, n, m, xv, xo, bv, bo, out, oo, r0, r1, status):
             out[r, oo + a] = acc
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _agent_cost(mats, iq, ir, iqb, isg, gains, i, n, m, with_control, xv, xo, bv, bo, vec, acc, ao, scale, r0, r1,
                 status):
     """``acc[r, ao] += scale (x'Qx + u'Ru + (x - S xbar)'Qbar(x - S xbar))`` for agent 0
@@ -176,7 +177,7 @@ def _agent_cost(mats, iq, ir, iqb, isg, gains, i, n, m, with_control, xv, xo, bv
         acc[r, ao] += scale * c
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _bulk_cost(own, mats, iq, ir, iqb, isg, gains, i, n, m, with_control, slope, bv, bo, st, o1, o2, nb, H, hi, hw,
                vec, ao, scale, r0, r1, status):
     """``st[r, ao] += scale *`` (sum over the bulk of the stage cost).
@@ -239,7 +240,7 @@ def _bulk_cost(own, mats, iq, ir, iqb, isg, gains, i, n, m, with_control, slope,
         st[r, ao] += scale * (total + 2.0 * lin + nb * const)
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _set_own(own, dst, do, src, so, r0, r1, status):
     """``dst[r, do + own[j]] = src[r, so + j]`` (scatter own components)."""
     for r in range(r0, r1):
@@ -277,7 +278,7 @@ def init_rows(zi, mean_o, F, ref, coupling, x, y, part):
             part[o3 + j] = part[j]
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _pass_generic(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, work, pw, coupling, update, save,
         part, pc, status):
     """Any sizes; see :func:`chunk_pass` (rows ``lo..hi-1`` of ``x[r]``, noise rows from
@@ -352,7 +353,7 @@ def _pass_generic(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy,
         part[pr, pc, opw + 2] = flag
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _pass_2(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, work, pw, coupling, update, save,
         part, pc, status):
     """The generic pass unrolled for two own components and at most two noise columns.
@@ -466,7 +467,7 @@ def _pass_2(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, wo
         part[pr, pc, 14] = 0.0 if ok else 1.0
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _pass_1(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, work, pw, coupling, update, save,
         part, pc, status):
     """The generic pass unrolled for one own component and at most one noise column."""
@@ -531,7 +532,7 @@ def _pass_1(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, wo
         part[pr, pc, 6] = 0.0 if ok else 1.0
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _pass(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, work, pw, coupling, update, save, part,
           pc, status):
     no = x.shape[2]
@@ -542,8 +543,16 @@ def _pass(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, work
         _pass_1(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, work, pw, coupling, update, save,
                 part, pc, status)
     else:
-        _pass_generic(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, work, pw, coupling, update,
-                      save, part, pc, status)
+        pass_generic(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, work, pw, coupling, update,
+                     save, part, pc, status)
+
+
+@njit(cache=True, nogil=True)
+def pass_generic(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, work, pw, coupling, update, save,
+                 part, pc, status):
+    """Entry point of the generic pass (for tests: the unrolled passes must agree with it)."""
+    _pass_generic(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, work, pw, coupling, update, save,
+                  part, pc, status)
 
 
 @njit(cache=True, nogil=True)
@@ -563,16 +572,8 @@ def chunk_pass(x, y, lo, hi, z, zlo, own, mats, dims, Phi, Phiy, i, work, pw, co
           coupling, update, save, part, c, status)
 
 
-@njit(cache=True, nogil=True)
-def chunk_pass_generic(x, y, lo, hi, z, zlo, own, mats, dims, Phi, Phiy, i, work, pw, coupling, update, save, part, c,
-                       status):
-    """:func:`chunk_pass` without the unrolled kernels (to test that they agree)."""
-    _pass_generic(x, y, 0, x.shape[0], lo, hi, z, 0, zlo, own, mats, dims[DIM_QO], dims[DIM_P], Phi, Phiy, i, work,
-                  pw, coupling, update, save, part, c, status)
-
-
 # --------------------------------------------------------------------------- replicate level
-@njit(**_INLINE)
+@njit(**_JIT)
 def _combine(part, no, st, o_s1, o_s2, o_t1, o_t2, with_moments, vec, r0, r1, status):
     """Sum each replicate's chunk rows in chunk order into its moments; ``(power, chaos,
     overflow)`` of the bulk go to ``vec[r, V_COMB * w:]``."""
@@ -609,7 +610,7 @@ def _combine(part, no, st, o_s1, o_s2, o_t1, o_t2, with_moments, vec, r0, r1, st
         vec[r, oc + 2] = flag
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _references(n_agents, own, shr, st, o_xa, o_ref, o_s1, work, o_xb, vec, r0, r1, status):
     """Reference vectors of the bulk at ``e = 0`` (``V_XR`` the state, ``V_XBR`` the
     leave-one-out mean) and agent 0's leave-one-out mean (``work[r, o_xb:]``)."""
@@ -635,7 +636,7 @@ def _references(n_agents, own, shr, st, o_xa, o_ref, o_s1, work, o_xb, vec, r0, 
             work[r, o_xb + s] = st[r, o_xa + s]
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _save_moments(n_agents, own, shr, mats, n, p, pw, coupling, st, grid, slot, vec, r0, r1, status):
     """Save-grid row at one time from the moments: mean, mean ``|theta|^2``, and agent 0's parts
     of power and chaos (the bulk's parts come from the chunk pass).
@@ -682,7 +683,7 @@ def _save_moments(n_agents, own, shr, mats, n, p, pw, coupling, st, grid, slot, 
         grid[r, slot, n + 2] = chaos0
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _begin(i, kk, r0, r1, dt, n_agents, own, shr, mats, dims, pw, gains, H, dW0, save_slot, coupling, st, work, grid,
            status, vec):
     """First half of step ``i`` of replicates ``r0..r1-1`` (those with ``status < 0``): stage costs
@@ -747,7 +748,7 @@ def _begin(i, kk, r0, r1, dt, n_agents, own, shr, mats, dims, pw, gains, H, dW0,
     _theta_shared(mats, shr, p, st, work, o_th, r0, r1, status)
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _end(i, kk, r0, r1, dt, n_agents, own, mats, dims, gains, z, zk, dW0, save_slot, coupling, part, st, work, grid,
          status, vec):
     """Second half of step ``i`` of replicates ``r0..r1-1``: combine the chunks, finish save-time
@@ -804,7 +805,7 @@ def _end(i, kk, r0, r1, dt, n_agents, own, mats, dims, gains, z, zk, dW0, save_s
             status[r] = i + 1
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _euler(own, n, dt, st, o, vec, tmp, noise, own_noise, r0, r1, status):
     """``x += dt drift + D0 dW0`` (+ own noise on own rows unless ``own_noise < 0``) for
     ``x = st[r, o:o+n]``, the drift in ``vec[r, tmp:]``."""
@@ -818,7 +819,7 @@ def _euler(own, n, dt, st, o, vec, tmp, noise, own_noise, r0, r1, status):
                 st[r, o + own[j]] += vec[r, own_noise + j]
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _terminal(r0, r1, n_agents, own, shr, mats, dims, gains, H, pw, slot, coupling, part, st, work, grid, scalars,
               status, vec):
     """Terminal cost and statistics at ``T`` of replicates ``r0..r1-1`` (``part``: a
@@ -858,7 +859,7 @@ def _terminal(r0, r1, n_agents, own, shr, mats, dims, gains, H, pw, slot, coupli
         scalars[r, 4] = grid[r, slot, n + 2]
 
 
-@njit(**_INLINE)
+@njit(**_JIT)
 def _theta_shared(mats, shr, p, st, work, o_th, r0, r1, status):
     """The shared states' part of theta (agent 0's shared components are the replicate's)."""
     for r in range(r0, r1):
@@ -904,25 +905,8 @@ def init_replicate(zi, mean_o, F, x0, own, coupling, st, part):
 
 
 @njit(cache=True, nogil=True)
-def begin(i, dt, n_agents, own, shr, mats, dims, pw, gains, H, dW0, save_slot, coupling, st, work, grid, status):
-    """First half of step ``i`` for the chunked driver (``dW0[r, 0]`` the common draws)."""
-    vec = np.zeros((st.shape[0], N_VEC * max(max(dims[DIM_N], dims[DIM_M]), max(dims[DIM_P], 1))))
-    _begin(i, 0, 0, st.shape[0], dt, n_agents, own, shr, mats, dims, pw, gains, H, dW0, save_slot, coupling, st, work,
-           grid, status, vec)
-
-
-@njit(cache=True, nogil=True)
-def end(i, dt, n_agents, own, mats, dims, gains, z0, dW0, save_slot, coupling, part, st, work, grid, status):
-    """Second half of step ``i`` for the chunked driver (``z0[r, 0, 0]``: agent 0's draws)."""
-    vec = np.zeros((st.shape[0], N_VEC * max(max(dims[DIM_N], dims[DIM_M]), max(dims[DIM_P], 1))))
-    _end(i, 0, 0, st.shape[0], dt, n_agents, own, mats, dims, gains, z0, 0, dW0, save_slot, coupling, part, st, work,
-         grid, status, vec)
-
-
-@njit(cache=True, nogil=True)
-def terminal(n_agents, own, shr, mats, dims, gains, H, pw, slot, coupling, part, st, work, grid, scalars, status):
-    """Terminal cost and statistics for the chunked driver."""
-    vec = np.zeros((st.shape[0], N_VEC * max(max(dims[DIM_N], dims[DIM_M]), max(dims[DIM_P], 1))))
+def terminal(n_agents, own, shr, mats, dims, gains, H, pw, slot, coupling, part, st, work, grid, scalars, status, vec):
+    """Terminal cost and statistics of every replicate (compiled once; see :func:`_terminal`)."""
     _terminal(0, st.shape[0], n_agents, own, shr, mats, dims, gains, H, pw, slot, coupling, part, st, work, grid,
               scalars, status, vec)
 
@@ -936,42 +920,67 @@ def theta_shared(mats, dims, shr, st, work):
 
 
 @njit(cache=True, nogil=True)
-def init_block(zi, mean_o, F, x0, own, coupling, x, y, st, part):
-    """Initial states of a batch of single-chunk replicates (leading axis: replicate)."""
+def init_block(zi, mean_o, F, x0, own, coupling, chunk_rows, x, y, st, part):
+    """Initial states of a batch of replicates (leading axis: replicate) from the draws of all
+    their agents, ``zi[r, k]`` for agent ``k``; chunk ``c``'s bulk rows are
+    ``chunk_rows[c] .. chunk_rows[c+1]-1``."""
     no = own.shape[0]
     ref0 = np.empty(no)
     for j in range(no):
         ref0[j] = x0[own[j]]
     for r in range(x.shape[0]):
-        init_rows(zi[r, 1:], mean_o, F, ref0, coupling, x[r], y[r], part[r, 0])
+        for c in range(chunk_rows.shape[0] - 1):
+            lo, hi = chunk_rows[c], chunk_rows[c + 1]
+            init_rows(zi[r, lo + 1:hi + 1], mean_o, F, ref0, coupling, x[r, lo:hi], y[r, lo:hi] if coupling else y[r],
+                      part[r, c])
         init_replicate(zi[r], mean_o, F, x0, own, coupling, st[r:r + 1], part[r:r + 1])
 
 
-@njit(cache=True, nogil=True)
-def run_block(i0, i1, n_steps, dt, n_agents, own, shr, mats, dims, pw, Phi, Phiy, gains, H, save_slot, coupling, z,
-              dW0, x, y, st, work, part, grid, scalars, status):
-    """Steps ``i0 .. i1-1`` of a batch of single-chunk replicates, in lockstep (and the terminal
-    step if ``i1 == n_steps``).
+#: Phases of :func:`run_block` (bit flags).
+BEGIN, PASS, END, TERMINAL = 1, 2, 4, 8
+ALL = BEGIN | PASS | END | TERMINAL
 
-    ``z[r, i - i0]`` holds the own-noise draws of all N agents at step ``i`` (agent 0 first),
-    ``dW0[r, i - i0]`` the common-noise draw. ``status[r]`` is set to the index of the first
-    state that overflowed (and the replicate stops), -1 otherwise.
+
+@njit(cache=True, nogil=True)
+def run_block(phase, i0, i1, n_steps, dt, n_agents, own, shr, mats, dims, pw, Phi, Phiy, gains, H, save_slot, coupling,
+              chunk_rows, z, dW0, x, y, st, work, part, grid, scalars, status):
+    """Steps ``i0 .. i1-1`` of a batch of replicates, in lockstep (and the terminal step if
+    ``i1 == n_steps`` and ``phase`` has ``TERMINAL``).
+
+    With ``phase = ALL`` every step runs the replicate-level first half, the pass over the bulk
+    ``x[r]`` chunk by chunk (bulk rows ``chunk_rows[c] .. chunk_rows[c+1]-1``, each chunk's sums
+    in its own row of ``part``) and the second half. The chunked driver calls the halves alone
+    (``BEGIN``, ``END``, ``TERMINAL``) around its own, parallel, chunk passes: the same
+    arithmetic, so both drivers give bitwise identical results.
+
+    ``z[r, i - i0]`` holds the own-noise draws of the N agents at step ``i`` (agent 0 first; the
+    chunked driver passes agent 0's draws only), ``dW0[r, i - i0]`` the common-noise draw.
+    ``status[r]`` is set to the index of the first state that overflowed (and the replicate
+    stops), -1 otherwise.
     """
     n, m, p, qo = dims[DIM_N], dims[DIM_M], dims[DIM_P], dims[DIM_QO]
     no = own.shape[0]
-    R = x.shape[0]
+    R = st.shape[0]
     vec = np.zeros((R, N_VEC * max(max(n, m), max(p, 1))))
     for i in range(i0, i1):
         kk = i - i0
-        _begin(i, kk, 0, R, dt, n_agents, own, shr, mats, dims, pw, gains, H, dW0, save_slot, coupling, st, work, grid,
-               status, vec)
-        _pass(x, y, 0, R, 0, x.shape[1], z, kk, 1, own, mats, qo, p, Phi, Phiy, i, work, pw, coupling, True,
-              save_slot[i] >= 0, part, 0, status)
-        _end(i, kk, 0, R, dt, n_agents, own, mats, dims, gains, z, kk, dW0, save_slot, coupling, part, st, work, grid,
-             status, vec)
-    if i1 == n_steps:
-        _theta_shared(mats, shr, p, st, work, 4 * no + n, 0, R, status)
-        chunk_pass(x, y, 0, x.shape[1], z, 1, own, mats, dims, Phi, Phiy, 0, work, pw, coupling, False, True, part, 0,
-                   status)
-        _terminal(0, R, n_agents, own, shr, mats, dims, gains, H, pw, save_slot[n_steps], coupling, part, st, work,
-                  grid, scalars, status, vec)
+        if phase & BEGIN:
+            _begin(i, kk, 0, R, dt, n_agents, own, shr, mats, dims, pw, gains, H, dW0, save_slot, coupling, st, work,
+                   grid, status, vec)
+        if phase & PASS:
+            for c in range(chunk_rows.shape[0] - 1):
+                lo = chunk_rows[c]
+                _pass(x, y, 0, R, lo, chunk_rows[c + 1], z, kk, lo + 1, own, mats, qo, p, Phi, Phiy, i, work, pw,
+                      coupling, True, save_slot[i] >= 0, part, c, status)
+        if phase & END:
+            _end(i, kk, 0, R, dt, n_agents, own, mats, dims, gains, z, kk, dW0, save_slot, coupling, part, st, work,
+                 grid, status, vec)
+    if phase & TERMINAL and i1 == n_steps:
+        if phase & PASS:
+            _theta_shared(mats, shr, p, st, work, 4 * no + n, 0, R, status)
+            for c in range(chunk_rows.shape[0] - 1):
+                lo = chunk_rows[c]
+                chunk_pass(x, y, lo, chunk_rows[c + 1], z, lo + 1, own, mats, dims, Phi, Phiy, 0, work, pw, coupling,
+                           False, True, part, c, status)
+        terminal(n_agents, own, shr, mats, dims, gains, H, pw, save_slot[n_steps], coupling, part, st, work, grid,
+                 scalars, status, vec)

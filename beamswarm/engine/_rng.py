@@ -8,7 +8,9 @@ streams, derived with :class:`numpy.random.SeedSequence` spawn keys:
     the common noise ``dW^0`` of replicate ``r`` (drawn only if the model has common noise);
 ``(r, 1, c)``
     the initial states, then the own noise, of agent chunk ``c`` (agents
-    ``c*CHUNK .. (c+1)*CHUNK - 1``; the chunk size is fixed, independent of the thread count).
+    ``c*CHUNK .. (c+1)*CHUNK - 1``; the chunk size is fixed, independent of the thread count;
+    2**14 agents keep a chunk's states and draws in a core's cache and give threads enough
+    pieces to share).
 
 Each stream is consumed in a fixed order: the chunk's initial-state normals (agent-major), then
 step by step the ``(agents, q)`` own-noise normals of the chunk; the common stream gives ``q0``
@@ -27,7 +29,7 @@ import numpy as np
 from ..errors import SimulationError
 
 #: Number of agents per random stream and per unit of parallel work.
-CHUNK = 2 ** 16
+CHUNK = 2 ** 14
 
 #: The bit generator of every stream.
 BIT_GENERATOR = np.random.SFC64

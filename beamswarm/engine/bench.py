@@ -138,7 +138,7 @@ class BenchResult:
         lines = [
             f"engine benchmark: {self.steps} steps (numpy baseline {self.numpy_steps}), {self.threads} thread(s), "
             f"{self.cpu_count} CPUs",
-            f"numba first call {self.compile_s:.2f} s ({self.compile_source}); process peak RSS "
+            f"numba first call {self.compile_s:.2f} s slower than the second ({self.compile_source}); peak RSS "
             f"{self.peak_rss_mb:.0f} MB (ru_maxrss)",
             f"{'model':<11} {'N':>9} {'engine':>10} {'numpy':>10} {'rng-only':>10} {'eng/np':>7} "
             f"{'eng/rng':>8} {'peak MB':>8}",
@@ -156,8 +156,9 @@ class BenchResult:
 
 
 def _compile_source():
-    hits = sum(sum(k.stats.cache_hits.values()) for k in (_kernels.run_block, _kernels.chunk_pass))
-    misses = sum(sum(k.stats.cache_misses.values()) for k in (_kernels.run_block, _kernels.chunk_pass))
+    kernels = (_kernels.run_block, _kernels.chunk_pass)
+    hits = sum(sum(k.stats.cache_hits.values()) for k in kernels)
+    misses = sum(sum(k.stats.cache_misses.values()) for k in kernels)
     if misses:
         return "compiled"
     return "loaded from numba's cache" if hits else "already in memory"
@@ -187,14 +188,18 @@ def run_bench(*, agents=DEFAULT_AGENTS, steps=DEFAULT_STEPS, threads=None, numpy
     threads = threads or os.cpu_count() or 1
     models = paper_models() if models is None else models
     say = progress or (lambda text: None)
-    # numba: first call on a tiny problem, both drivers (single-chunk and chunked)
-    t = time.perf_counter()
-    for model in models.values():
-        simulate(model, "mfg", n_agents=3, replicates=2, steps=2, rng=seed, threads=1)
-        simulate(model, "mfg", n_agents=3, replicates=1, steps=2, rng=seed, threads=1, coupling=True)
-    compile_s = time.perf_counter() - t
+    # numba: the same tiny runs twice; the first call compiles (or loads the cache)
+    def tiny():
+        t = time.perf_counter()
+        for model in models.values():
+            simulate(model, "mfg", n_agents=3, replicates=2, steps=2, rng=seed, threads=1)
+            simulate(model, "mfg", n_agents=3, replicates=1, steps=2, rng=seed, threads=1, coupling=True)
+        return time.perf_counter() - t
+
+    first = tiny()
+    compile_s = first - tiny()
     source = _compile_source()
-    say(f"numba first call: {compile_s:.2f} s ({source})")
+    say(f"numba first call: {compile_s:.2f} s more than the second ({source})")
     rows = []
     for name, model in models.items():
         policy = build_policy(model, "mfg")

@@ -23,12 +23,19 @@ and cost), where ``m_{i+1} = m_i + ((A + Gamma - B K_i - B L_i) m_i - B k_i) dt 
 Parallelism and reproducibility
 -------------------------------
 Random streams are keyed by the global replicate index and a fixed-size agent chunk (see
-:mod:`beamswarm.engine._rng`), so values never depend on the thread count or on how steps are
-blocked. With one chunk per replicate (``N <= CHUNK``) threads share out whole replicates;
-otherwise each step is split over the chunks, whose partial sums are combined in chunk order.
-In both cases ``threads=1`` and ``threads=2`` give bitwise identical results. Kernels are numba
-``nogil`` functions driven by a :class:`concurrent.futures.ThreadPoolExecutor`; numpy's
-``Generator.standard_normal(out=...)`` releases the GIL too, so drawing runs in parallel.
+:mod:`beamswarm.engine._rng`), so the numbers never depend on the thread count or on how steps
+are blocked. Every sum over agents is formed per chunk, in agent order, and the chunks' sums
+are combined in chunk order, whoever computed them. Two drivers share that arithmetic:
+
+* whole replicates per thread (batches stepped in lockstep), when ``N <= CHUNK`` or there are
+  at least ``4 * threads`` replicates;
+* otherwise replicate after replicate, each step split over the chunks, the chunks shared out
+  over the threads (a barrier per step).
+
+So ``threads=1`` and ``threads=2``, and one call or several with ``replicate_offset``, give
+bitwise identical per-replicate results. Kernels are numba ``nogil`` functions driven by a
+:class:`concurrent.futures.ThreadPoolExecutor`; numpy's ``Generator.standard_normal(out=...)``
+releases the GIL too, so the drawing, which dominates, runs in parallel.
 """
 
 from __future__ import annotations
@@ -198,6 +205,7 @@ class _Plan:
         # chunks of agents (global indices) and their rows among the bulk agents 1..N-1
         self.nchunks = -(-n_agents // CHUNK)
         self.bounds = [(c * CHUNK, min((c + 1) * CHUNK, n_agents)) for c in range(self.nchunks)]
+        self.chunk_rows = np.array([max(lo, 1) - 1 for lo, _ in self.bounds] + [n_agents - 1], dtype=np.int64)
         self.P = kn.part_width(no)
         self.state_width = kn.state_width(n, no)
         self.work_width = kn.work_width(n, no, self.p)
@@ -305,22 +313,22 @@ def _final_states(plan, xa, x, out):
 
 # --------------------------------------------------------------------------- single-chunk driver
 def _run_batch(plan, streams_of, lo, hi, store, s_lo, tick):
-    """Replicates ``lo .. hi-1`` (local indices), each one chunk, all steps, in one thread."""
+    """Replicates ``lo .. hi-1`` (local indices), whole, in lockstep, in one thread."""
     Rb = hi - lo
     N, no, n, K = plan.N, plan.no, plan.n, plan.K
     nb = N - 1
-    per_step = max(1, N * plan.qo)
-    kb = int(min(K, max(1, _BUFFER // (Rb * per_step))))
+    kb = int(min(K, max(1, _BUFFER // (Rb * max(1, N * plan.qo)))))
     x = np.empty((Rb, nb, no))
     y = np.empty((Rb, nb if plan.coupling else 0, no))
     st = np.zeros((Rb, plan.state_width))
     work = np.zeros((Rb, plan.work_width))
-    part = np.zeros((Rb, 1, plan.P))
+    part = np.zeros((Rb, plan.nchunks, plan.P))
     streams = [streams_of(lo + j) for j in range(Rb)]
     zi = np.empty((Rb, N, plan.r0))
     for j, stream in enumerate(streams):
-        stream.init(0, zi[j])
-    kn.init_block(zi, plan.init_mean, plan.init_F, plan.x0, plan.own, plan.coupling, x, y, st, part)
+        for c, (a, b) in enumerate(plan.bounds):
+            stream.init(c, zi[j, a:b])
+    kn.init_block(zi, plan.init_mean, plan.init_F, plan.x0, plan.own, plan.coupling, plan.chunk_rows, x, y, st, part)
     del zi
     z = np.empty((Rb, kb, N, plan.qo))
     dW0 = np.zeros((Rb, kb, plan.q0e))
@@ -328,11 +336,16 @@ def _run_batch(plan, streams_of, lo, hi, store, s_lo, tick):
     for i0 in range(0, K, kb):
         i1 = min(K, i0 + kb)
         for j, stream in enumerate(streams):
-            stream.own_noise(0, i0, z[j, :i1 - i0])
+            if plan.nchunks == 1:
+                stream.own_noise(0, i0, z[j, :i1 - i0])
+            else:  # each chunk's stream, step by step
+                for k in range(i1 - i0):
+                    for c, (ca, cb) in enumerate(plan.bounds):
+                        stream.own_noise(c, i0 + k, z[j, k:k + 1, ca:cb])
             stream.common(i0, dW0[j, :i1 - i0])
-        kn.run_block(i0, i1, K, plan.dt, float(N), plan.own, plan.shr, plan.mats, plan.dims, plan.pw, plan.Phi,
-                     plan.Phiy, plan.gains, plan.H, plan.save_slot, plan.coupling, z, dW0, x, y, st, work, part,
-                     store.grid[a:b], store.scalars[a:b], store.status[a:b])
+        kn.run_block(kn.ALL, i0, i1, K, plan.dt, float(N), plan.own, plan.shr, plan.mats, plan.dims, plan.pw, plan.Phi,
+                     plan.Phiy, plan.gains, plan.H, plan.save_slot, plan.coupling, plan.chunk_rows, z, dW0, x, y, st,
+                     work, part, store.grid[a:b], store.scalars[a:b], store.status[a:b])
         tick(Rb * (i1 - i0))
     if store.final is not None:
         _final_states(plan, st[:, :n], x, store.final[a:b])
@@ -380,7 +393,7 @@ def _run_chunked(plan, streams, r_local, store, pool, threads, tick):
             lo, hi = plan.bounds[c]
             r_lo, r_hi, skip = rows(c)
             if update:
-                streams.own_noise(c, i, buf[0, 0, :hi - lo])
+                streams.own_noise(c, i, buf[0, :, :hi - lo])
                 if c == 0:
                     z0[0, 0, 0] = buf[0, 0, 0]
             kn.chunk_pass(x, y, r_lo, r_hi, buf, skip, plan.own, plan.mats, plan.dims, plan.Phi, plan.Phiy,
@@ -396,20 +409,23 @@ def _run_chunked(plan, streams, r_local, store, pool, threads, tick):
 
     run_groups(init_group)
     kn.init_replicate(zi0, plan.init_mean, plan.init_F, plan.x0, plan.own, coupling, st, part)
+
+    def replicate_level(phase, i0, i1):
+        kn.run_block(phase, i0, i1, K, dt, Nf, plan.own, plan.shr, plan.mats, plan.dims, plan.pw, plan.Phi, plan.Phiy,
+                     plan.gains, plan.H, plan.save_slot, coupling, plan.chunk_rows, z0, dW0, x, y, st, work, part, grid,
+                     scalars, status)
+
     for i in range(K):
         streams.common(i, dW0[0])
-        kn.begin(i, dt, Nf, plan.own, plan.shr, plan.mats, plan.dims, plan.pw, plan.gains, plan.H, dW0,
-                 plan.save_slot, coupling, st, work, grid, status)
+        replicate_level(kn.BEGIN, i, i + 1)
         run_groups(step_group, i, True, bool(plan.save_slot[i] >= 0))
-        kn.end(i, dt, Nf, plan.own, plan.mats, plan.dims, plan.gains, z0, dW0, plan.save_slot, coupling, part, st,
-               work, grid, status)
+        replicate_level(kn.END, i, i + 1)
         tick(1)
         if status[0] >= 0:
             return
     kn.theta_shared(plan.mats, plan.dims, plan.shr, st, work)
     run_groups(step_group, K, False, True)
-    kn.terminal(Nf, plan.own, plan.shr, plan.mats, plan.dims, plan.gains, plan.H, plan.pw, int(plan.save_slot[K]),
-                coupling, part, st, work, grid, scalars, status)
+    replicate_level(kn.TERMINAL, K, K)
     if store.final is not None:
         _final_states(plan, st[:, :n], x, store.final[r_local:r_local + 1])
         if store.final_twin is not None:
@@ -513,8 +529,8 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
         for s_lo in range(0, R, block):
             s_hi = min(R, s_lo + block)
             store = _Store(plan, s_hi - s_lo, return_final_states)
-            if plan.nchunks == 1:
-                _run_single_chunk(plan, streams_of, s_lo, s_hi, store, pool, threads, tick)
+            if plan.nchunks == 1 or s_hi - s_lo >= 4 * threads:
+                _run_replicates(plan, streams_of, s_lo, s_hi, store, pool, threads, tick)
             else:
                 for r in range(s_lo, s_hi):
                     _run_chunked(plan, streams_of(r), r - s_lo, store, pool, threads, tick)
@@ -586,8 +602,8 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
     )
 
 
-def _run_single_chunk(plan, streams_of, s_lo, s_hi, store, pool, threads, tick):
-    """Replicates of one superblock, batches of whole replicates per task (``N <= CHUNK``).
+def _run_replicates(plan, streams_of, s_lo, s_hi, store, pool, threads, tick):
+    """Replicates of one superblock, batches of whole replicates per task.
 
     A batch steps its replicates in lockstep, so the fixed cost of a kernel call per step is
     shared by ``~4096 / N`` replicates; batches are small enough to keep every thread busy.
