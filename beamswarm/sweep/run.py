@@ -33,7 +33,7 @@ COLUMNS = [
     "N", "replicates", "steps", "seed", "policy",
     "cost_mean", "cost_stderr", "cost_exact_discrete", "cost_exact_finite_n", "cost_mean_field",
     "gap_mean", "gap_stderr", "gap_exact", "gap_exact_continuous",
-    "gap_naive_mean", "gap_naive_stderr",
+    "gap_naive_mean", "gap_naive_stderr", "gap_method",
     "exploitability",
     "chaos", "chaos_stderr",
     "mean_error_T", "mean_error_T_stderr", "mean_error_T_exact",
@@ -140,7 +140,13 @@ def run_batch(model, policy, spec: SweepSpec, N: int, b: int, *, threads: int = 
         raise SweepError(f"batch_size: {R} replicates x {spec.steps + 1} steps are too many to keep the mean paths; "
                          f"give a smaller --batch-size")
     limit_paths = getattr(res, "limit_paths", None)
-    ell = gap_control_variate(model, policy, steps=spec.steps, mean_paths=res.mean_paths, limit_paths=limit_paths)
+    if model.has_common_noise and limit_paths is None:
+        # the control variate needs the limit mean m per replicate, which is random under common
+        # noise; without it the gap is the plain pathwise difference (unbiased, not variance-reduced)
+        ell = np.zeros(R)
+    else:
+        ell = gap_control_variate(model, policy, steps=spec.steps, mean_paths=res.mean_paths,
+                                  limit_paths=limit_paths)
     return {
         "cost": res.cost, "twin_cost": res.twin_cost, "control_variate": ell,
         "chaos_T": res.chaos_T_replicates, "mean_T": res.mean_T,
@@ -207,6 +213,7 @@ def build_table(out: Path, spec: SweepSpec, exact: _Exact):
             "gap_mean": float(np.mean(gap)), "gap_stderr": _stderr(gap),
             "gap_exact": ex["gap_exact"], "gap_exact_continuous": ex["gap_exact_continuous"],
             "gap_naive_mean": float(np.mean(naive)), "gap_naive_stderr": _stderr(naive),
+            "gap_method": "pathwise" if exact.model.has_common_noise else "control-variate",
             "exploitability": ex["exploitability"],
             "chaos": float(np.mean(cat["chaos_T"])), "chaos_stderr": _stderr(cat["chaos_T"]),
             "mean_error_T": float(np.mean(merr)), "mean_error_T_stderr": _stderr(merr),
