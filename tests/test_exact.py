@@ -22,24 +22,13 @@ from beamswarm.exact import _lq
 from beamswarm.meanfield._continuous import dense
 from beamswarm.model import LQModel
 from beamswarm.policy import AffinePolicy, build_policy
+from conftest import paper_model
 
 ODE_RTOL = 1e-9      # two adaptive solutions at rtol 1e-11 each
 EULER_RTOL = 1e-11   # exact recursions: rounding only
 
 
 # --------------------------------------------------------------------------- models
-def paper_model(shared=False):
-    """The paper's example; ``shared=True``: one LoS common to all (LoS noise is common)."""
-    kw = dict(
-        A=np.diag([1.5, 1.0]), B=[[1.0], [0.0]], Gamma=np.eye(2), D=np.sqrt(0.5) * np.eye(2),
-        D0=np.zeros((2, 0)), Q=np.diag([90.0, 30.0]), Qbar=np.diag([10.0, 5.0]), Q_T=np.eye(2),
-        Qbar_T=np.diag([4.5, 2.5]), R=[[130.0]], S=np.eye(2), S_T=np.eye(2), x0=[40.0, 20.0],
-        Sigma0=np.zeros((2, 2)), T=1.0, C=[[1.0, -1.0]], divergence=10.0, name="paper",
-    )
-    if shared:
-        kw.update(D=[[math.sqrt(0.5)], [0.0]], D0=[[0.0], [math.sqrt(0.5)]], shared=(False, True),
-                  name="paper-shared")
-    return LQModel(**kw)
 
 
 def generic_model():

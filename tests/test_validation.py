@@ -43,7 +43,7 @@ from scipy import stats
 
 from beamswarm.engine import simulate
 from beamswarm.exact import best_response, exact_cost
-from beamswarm.model import LQModel
+from conftest import paper_model
 
 FAMILY_ALPHA = 0.01
 N_HYPOTHESES = 54
@@ -58,17 +58,6 @@ CASES = [  # (model, policy, N, seed)
 IDS = [f"{m}-{p}-N{N}" for m, p, N, _ in CASES]
 
 
-def paper_model(shared=False):
-    kw = dict(
-        A=np.diag([1.5, 1.0]), B=[[1.0], [0.0]], Gamma=np.eye(2), D=np.sqrt(0.5) * np.eye(2),
-        D0=np.zeros((2, 0)), Q=np.diag([90.0, 30.0]), Qbar=np.diag([10.0, 5.0]), Q_T=np.eye(2),
-        Qbar_T=np.diag([4.5, 2.5]), R=[[130.0]], S=np.eye(2), S_T=np.eye(2), x0=[40.0, 20.0],
-        Sigma0=np.zeros((2, 2)), T=1.0, C=[[1.0, -1.0]], divergence=10.0, name="paper",
-    )
-    if shared:
-        kw.update(D=[[math.sqrt(0.5)], [0.0]], D0=[[0.0], [math.sqrt(0.5)]], shared=(False, True),
-                  name="paper-shared")
-    return LQModel(**kw)
 
 
 MODELS = {"paper": paper_model(), "paper-shared": paper_model(shared=True)}

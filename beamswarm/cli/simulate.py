@@ -2,14 +2,13 @@
 
 from __future__ import annotations
 
-import argparse
 import os
 
 import numpy as np
 
 from ..errors import SimulationError
 from ..policy import POLICIES
-from ._common import dump_json, load, positive_int
+from ._common import dump_json, load, non_negative_int, positive_int
 
 
 def register(sub):
@@ -24,7 +23,7 @@ def register(sub):
                    help="R independent replicates (default: the scenario's [run] replicates)")
     p.add_argument("--steps", type=positive_int, default=None,
                    help="Euler steps K (default: the scenario's [run] steps, else 1000)")
-    p.add_argument("--seed", type=_seed, default=None, help="integer seed (default: the scenario's [run] seed, "
+    p.add_argument("--seed", type=non_negative_int, default=None, help="integer seed (default: the scenario's [run] seed, "
                                                             "else fresh entropy, printed)")
     p.add_argument("--policy", choices=POLICIES + ("best-response",), default="mfg",
                    help="feedback every agent plays (default: mfg); best-response: the others play mfg and "
@@ -35,16 +34,6 @@ def register(sub):
                    help="also simulate each agent's mean field twin: chaos E|x_T - y_T|^2 and the pathwise cost gap")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
-
-
-def _seed(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
-    return value
 
 
 def _setting(args_value, scenario, key, name):
