@@ -231,3 +231,42 @@ def plot_sweep_folder(out, *, prefix=""):
         plt.close(fig)
         paths.append(path)
     return paths
+
+
+def plot_simulation(res, ax=None):
+    """Replicate average of the empirical mean over agents with the 95% spread of xbar_t."""
+    plt = _plt()
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6.5, 4.2))
+    var = np.maximum(np.einsum("sii->si", res.mean_second) - res.mean_avg**2, 0.0)
+    for i, name in enumerate(res.state_names):
+        line, = ax.plot(res.save_times, res.mean_avg[:, i], label=f"mean of xbar[{name}]")
+        sd = 1.96 * np.sqrt(var[:, i])
+        ax.fill_between(res.save_times, res.mean_avg[:, i] - sd, res.mean_avg[:, i] + sd, color=line.get_color(),
+                        alpha=0.2, label=f"95% spread of xbar[{name}]")
+    ax.set_xlabel("time t [s]")
+    ax.set_ylabel("empirical mean state [state units]")
+    ax.set_title(f"{res.policy}: N = {res.n_agents}, R = {res.replicates}, K = {res.steps}")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7)
+    return ax
+
+
+def plot_exact(ex, ax=None, *, state_names=None):
+    """Exact mean of the empirical mean with +-1.96 of its standard deviation, against eta."""
+    plt = _plt()
+    if ax is None:
+        _, ax = plt.subplots(figsize=(6.5, 4.2))
+    n = ex.mean.shape[1]
+    names = state_names or [f"x{i + 1}" for i in range(n)]
+    sd = 1.96 * np.sqrt(np.maximum(np.einsum("sii->si", ex.mean_cov), 0.0))
+    for i in range(n):
+        line, = ax.plot(ex.times, ex.mean[:, i], label=f"E xbar[{names[i]}]")
+        ax.fill_between(ex.times, ex.mean[:, i] - sd[:, i], ex.mean[:, i] + sd[:, i], color=line.get_color(), alpha=0.2)
+        ax.plot(ex.times, ex.eta[:, i], "k--", lw=0.8, label="eta (N = inf)" if i == 0 else None)
+    ax.set_xlabel("time t [s]")
+    ax.set_ylabel("empirical mean state [state units]")
+    ax.set_title(f"exact moments ({ex.method}), N = {ex.n_agents:g}, policy {ex.policy}")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=7)
+    return ax

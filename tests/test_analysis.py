@@ -31,3 +31,19 @@ def test_convergence_study_smoke(root, tmp_path, capsys):
                "--agents", "2,4,8", "--replicates", "20", "--steps", "10")
     report = (tmp_path / "report.md").read_text()
     assert "joint test" in report and (tmp_path / "gap_vs_N.png").exists()
+
+
+def test_result_plots(tmp_path):
+    """plot() of the Monte Carlo, exact and solver results draws labelled axes (headless)."""
+    from beamswarm import load_scenario, solve
+    from beamswarm.engine import simulate
+    from beamswarm.exact import exact_cost
+
+    from conftest import ROOT
+
+    model = load_scenario(ROOT / "scenarios" / "scalar.toml").model
+    for res in (simulate(model, "mfg", n_agents=3, replicates=4, steps=10, rng=0),
+                exact_cost(model, "mfg", n_agents=3, steps=10), solve(model, concept="mfg", steps=50)):
+        ax = res.plot()
+        assert ax.get_xlabel() and ax.get_ylabel()
+        ax.figure.savefig(tmp_path / "p.png")

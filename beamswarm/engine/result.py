@@ -183,6 +183,12 @@ class SimulationResult:
             per_replicate("chaos_T", self.chaos_T_replicates)
         return pd.concat(frames, ignore_index=True)
 
+    def plot(self, ax=None):
+        """The empirical mean over time with its spread (:func:`beamswarm.plotting.plot_simulation`)."""
+        from ..plotting import plot_simulation
+
+        return plot_simulation(self, ax)
+
     def summary(self) -> str:
         """A few readable lines."""
         lines = [

@@ -146,6 +146,12 @@ class ExactCost:
     success: bool = True
     message: str = ""
 
+    def plot(self, ax=None, **kw):
+        """Exact mean of the empirical mean with its band (:func:`beamswarm.plotting.plot_exact`)."""
+        from ..plotting import plot_exact
+
+        return plot_exact(self, ax, **kw)
+
     def to_pandas(self):
         """Long format: one row per (quantity, time, component) with a ``value``."""
         import pandas as pd
