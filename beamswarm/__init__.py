@@ -8,6 +8,12 @@ solve, price_of_anarchy, METHODS, MeanFieldSolution, PriceOfAnarchy, limit_cost
     mean field solvers
 AffinePolicy, build_policy, POLICIES
     feedback policies
+simulate, SimulationResult, concat_results
+    the Monte Carlo engine
+exact_cost, best_response, exploitability, social_optimum
+    exact finite-N theory
+run_sweep, load_sweep
+    N-sweeps
 """
 
 from .errors import BeamswarmError, ModelError, ScenarioError, SimulationError, SolverError
@@ -15,6 +21,9 @@ from .meanfield import METHODS, MeanFieldSolution, PriceOfAnarchy, price_of_anar
 from .meanfield.policy_cost import limit_cost
 from .model import LQModel, Scenario, load_scenario, optical_beam_model
 from .policy import POLICIES, AffinePolicy, build_policy
+from .engine import SimulationResult, concat_results, simulate
+from .exact import best_response, exact_cost, exploitability, social_optimum
+from .sweep import load_sweep, run_sweep
 
 __version__ = "0.1.0"
 
@@ -22,5 +31,8 @@ __all__ = [
     "LQModel", "Scenario", "load_scenario", "optical_beam_model",
     "solve", "price_of_anarchy", "METHODS", "MeanFieldSolution", "PriceOfAnarchy", "limit_cost",
     "AffinePolicy", "build_policy", "POLICIES",
+    "simulate", "SimulationResult", "concat_results",
+    "exact_cost", "best_response", "exploitability", "social_optimum",
+    "run_sweep", "load_sweep",
     "BeamswarmError", "ModelError", "ScenarioError", "SimulationError", "SolverError",
 ]
