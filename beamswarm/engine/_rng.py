@@ -15,9 +15,12 @@ streams, derived with :class:`numpy.random.SeedSequence` spawn keys:
 Each stream is consumed in a fixed order: the chunk's initial-state normals (agent-major), then
 step by step the ``(agents, q)`` own-noise normals of the chunk; the common stream gives ``q0``
 normals per step. Drawing several steps at once therefore gives the same numbers as drawing
-them one step at a time. The bit generator is :class:`numpy.random.SFC64`, the fastest of
-numpy's generators on this kind of hardware (about 20% faster normals than PCG64) and of good
-statistical quality.
+them one step at a time. A stream is the ``uint64[4]`` state of an SFC64 bit generator, seeded
+exactly as :class:`numpy.random.SFC64` seeds itself from the same SeedSequence (the raw 64-bit
+outputs are numpy's, bit for bit), and filled with normals by the numba ziggurat of
+:mod:`beamswarm.engine._normal` (``fill_standard_normal``, ``nogil``, about 3 ns a normal
+against numpy's 11.7 ns on the benchmark machine); its normals match numpy's to ``4e-14``
+relative, not bitwise.
 """
 
 from __future__ import annotations
@@ -27,11 +30,12 @@ import numbers
 import numpy as np
 
 from ..errors import SimulationError
+from ._normal import sfc64_state
 
 #: Number of agents per random stream and per unit of parallel work.
 CHUNK = 2 ** 14
 
-#: The bit generator of every stream.
+#: numpy's counterpart of every stream's bit generator (same raw outputs from the same seed).
 BIT_GENERATOR = np.random.SFC64
 
 
@@ -52,11 +56,11 @@ def resolve_seed(rng) -> int:
     raise SimulationError(f"rng: expected None, a non-negative int or a numpy Generator, got {rng!r}")
 
 
-def common_stream(seed: int, replicate: int) -> np.random.Generator:
-    """Generator of replicate ``replicate``'s common noise."""
-    return np.random.Generator(BIT_GENERATOR(np.random.SeedSequence(seed, spawn_key=(replicate, 0))))
+def common_stream(seed: int, replicate: int) -> np.ndarray:
+    """SFC64 state (``uint64[4]``) of replicate ``replicate``'s common noise."""
+    return sfc64_state(np.random.SeedSequence(seed, spawn_key=(replicate, 0)))
 
 
-def own_stream(seed: int, replicate: int, chunk: int) -> np.random.Generator:
-    """Generator of the initial states and own noise of one agent chunk of one replicate."""
-    return np.random.Generator(BIT_GENERATOR(np.random.SeedSequence(seed, spawn_key=(replicate, 1, chunk))))
+def own_stream(seed: int, replicate: int, chunk: int) -> np.ndarray:
+    """SFC64 state (``uint64[4]``) of the initial states and own noise of one agent chunk of one replicate."""
+    return sfc64_state(np.random.SeedSequence(seed, spawn_key=(replicate, 1, chunk)))

@@ -8,8 +8,9 @@ variant, which needs half the normals), in one process:
     user would write it: ``x`` an ``(N, n)`` array, ``x @ A.T``, ``rng.standard_normal`` every
     step, the same costs and save-time statistics (timed on fewer steps: its rate per step is
     constant);
-(c) an RNG-only loop drawing the engine's number of normals per step with the engine's
-    generator type (numpy ``Generator(SFC64)``, ``standard_normal(out=buffer)``, one thread).
+(c) an RNG-only loop drawing the engine's number of normals per step with the engine's own
+    generator (an SFC64 state and :func:`beamswarm.engine._normal.fill_standard_normal` into a
+    buffer, one thread). The numpy baseline (b) keeps numpy's ``Generator``, as a user would.
 
 Rates are agent-steps per second and normals per second. Memory: the peak of numpy allocations
 during the run (``tracemalloc``: the engine's states and buffers are numpy arrays), and the
@@ -31,8 +32,8 @@ from pathlib import Path
 import numpy as np
 
 from ..policy import build_policy
-from . import _kernels
-from ._rng import BIT_GENERATOR
+from . import _kernels, _normal
+from ._normal import fill_standard_normal, sfc64_state
 from .simulate import simulate
 
 DEFAULT_AGENTS = (100_000, 1_000_000)
@@ -96,16 +97,17 @@ def numpy_euler(model, policy, *, n_agents, steps, rng, save_every):
 
 
 def rng_only(normals_per_step, steps, seed):
-    """Seconds to draw ``steps`` times ``normals_per_step`` normals (one SFC64 stream, one thread)."""
-    g = np.random.Generator(BIT_GENERATOR(seed))
+    """Seconds to draw ``steps`` times ``normals_per_step`` normals (the engine's sampler, one stream, one thread)."""
+    state = sfc64_state(np.random.SeedSequence(seed))
     buf = np.empty(min(normals_per_step, 2 ** 17))
     full, rest = divmod(normals_per_step, buf.size)
+    fill_standard_normal(state, buf[:1])  # compiled (or loaded) before the clock starts
     t = time.perf_counter()
     for _ in range(steps):
         for _ in range(full):
-            g.standard_normal(out=buf)
+            fill_standard_normal(state, buf)
         if rest:
-            g.standard_normal(out=buf[:rest])
+            fill_standard_normal(state, buf[:rest])
     return time.perf_counter() - t
 
 
@@ -156,7 +158,7 @@ class BenchResult:
 
 
 def _compile_source():
-    kernels = (_kernels.run_block, _kernels.chunk_pass)
+    kernels = (_kernels.run_block, _kernels.chunk_pass, _normal._fill)
     hits = sum(sum(k.stats.cache_hits.values()) for k in kernels)
     misses = sum(sum(k.stats.cache_misses.values()) for k in kernels)
     if misses:
@@ -234,7 +236,8 @@ def run_bench(*, agents=DEFAULT_AGENTS, steps=DEFAULT_STEPS, threads=None, numpy
             say(f"{name} N={N}: engine {eng_rate:.3g} agent-steps/s ({eng_normals:.3g} normals/s), numpy "
                 f"{np_rate:.3g}, rng-only {rng_rate:.3g} normals/s")
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    notes = ["engine/numpy: ratio of agent-steps/s; engine/rng: ratio of normals/s (rng-only is one thread).",
+    notes = ["engine/numpy: ratio of agent-steps/s; engine/rng: ratio of normals/s (rng-only is one thread of the "
+             "engine's own sampler, numba SFC64 + ziggurat; the numpy baseline draws with numpy's Generator).",
              "peak MB (traced): tracemalloc peak of numpy allocations during an engine run."]
     return BenchResult(rows=rows, threads=threads, steps=steps, numpy_steps=numpy_steps, compile_s=compile_s,
                        compile_source=source, peak_rss_mb=rss, cpu_count=os.cpu_count() or 1, notes=notes)

@@ -34,8 +34,9 @@ are combined in chunk order, whoever computed them. Two drivers share that arith
 
 So ``threads=1`` and ``threads=2``, and one call or several with ``replicate_offset``, give
 bitwise identical per-replicate results. Kernels are numba ``nogil`` functions driven by a
-:class:`concurrent.futures.ThreadPoolExecutor`; numpy's ``Generator.standard_normal(out=...)``
-releases the GIL too, so the drawing, which dominates, runs in parallel.
+:class:`concurrent.futures.ThreadPoolExecutor`; the normals are drawn by the ``nogil`` numba
+ziggurat :func:`beamswarm.engine._normal.fill_standard_normal` into the same buffers, so the
+drawing, which dominates, runs in parallel too.
 """
 
 from __future__ import annotations
@@ -52,6 +53,7 @@ import numpy as np
 from ..errors import ModelError, SimulationError
 from ..policy import AffinePolicy, build_policy
 from . import _kernels as kn
+from ._normal import fill_standard_normal
 from ._rng import CHUNK, common_stream, own_stream, resolve_seed
 from .result import SimulationResult, grid_sums
 
@@ -221,17 +223,17 @@ class _RandomStreams:
 
     def __init__(self, plan, seed, r_global):
         self.own = [own_stream(seed, r_global, c) for c in range(plan.nchunks)]
-        self.common_gen = common_stream(seed, r_global) if plan.q0e else None
+        self.common_state = common_stream(seed, r_global) if plan.q0e else None
 
     def init(self, c, out):
-        self.own[c].standard_normal(out=out)
+        fill_standard_normal(self.own[c], out)
 
     def own_noise(self, c, i0, out):
-        self.own[c].standard_normal(out=out)
+        fill_standard_normal(self.own[c], out)
 
     def common(self, i0, out):
-        if self.common_gen is not None:
-            self.common_gen.standard_normal(out=out)
+        if self.common_state is not None:
+            fill_standard_normal(self.common_state, out)
 
 
 class _InjectedStreams:

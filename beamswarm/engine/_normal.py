@@ -1,0 +1,182 @@
+"""Standard normals for the Monte Carlo engine: SFC64 and a 256-layer ziggurat in numba.
+
+The bit generator is Chris Doty-Humphrey's SFC64 on a ``uint64[4]`` state ``(a, b, c, w)``
+(``w`` a counter),
+
+.. math::
+
+    t = a + b + w,\\quad w \\leftarrow w + 1,\\quad a \\leftarrow b \\oplus (b \\gg 11),\\quad
+    b \\leftarrow c + (c \\ll 3),\\quad c \\leftarrow \\mathrm{rotl}(c, 24) + t,
+
+returning ``t``. Seeded from a :class:`numpy.random.SeedSequence` as numpy seeds
+:class:`numpy.random.SFC64` (``(a, b, c) = generate_state(3, uint64)``, ``w = 1``, then 12
+rounds discarded), so the raw 64-bit stream equals numpy's bit for bit.
+
+Normals come from the Marsaglia-Tsang ziggurat with 256 layers of area ``v`` under
+``f(x) = exp(-x^2/2)``, base layer ``[0, r]`` plus the tail beyond ``r = 3.6541528853610088``,
+in the 52-bit form numpy uses: one 64-bit draw gives the layer (8 bits), the sign (1 bit) and a
+52-bit magnitude; the magnitude is accepted at once when inside the layer's rectangle under the
+next layer (98.5% of draws), otherwise the wedge is tested against ``f`` and the tail is
+sampled by Marsaglia's method. The tables are computed here from that construction (double
+precision, ``v`` from ``r`` through ``erfc``); they agree with numpy's to about ``1e-14``
+relative but not bitwise. So the normals are not numpy's bit for bit: most differ from numpy's
+draw for draw in the last bits (at most ``4e-14`` relative in ``10**7`` draws, with no draw
+accepted by one and rejected by the other there, which would make the streams part). The
+distribution is the exact normal either way, up to the tables' rounding.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+#: Layers of the ziggurat.
+LAYERS = 256
+#: Right edge of the base layer (start of the tail).
+ZIGGURAT_R = 3.6541528853610088
+#: Rounds the seeding discards (as numpy's SFC64).
+_WARMUP = 12
+
+
+def _ziggurat_tables():
+    """``(ki, wi, fi)``: acceptance bounds (``uint64``), layer widths / 2**52 and ``f`` at the edges.
+
+    Edges ``x_255 = r > x_254 > ... > x_1 > x_0 = 0`` with equal areas
+    ``v = x_i (f(x_{i-1}) - f(x_i))``, ``v = r f(r) + int_r^inf f``; layer 0 is the base strip
+    ``[0, v/f(r)] x [0, f(r)]`` of which ``[0, r]`` is in the rectangle and the rest the tail.
+    """
+    r = ZIGGURAT_R
+    v = r * math.exp(-0.5 * r * r) + math.sqrt(math.pi / 2.0) * math.erfc(r / math.sqrt(2.0))
+    m = 2.0 ** 52
+    ki = np.zeros(LAYERS, dtype=np.uint64)
+    wi = np.zeros(LAYERS)
+    fi = np.zeros(LAYERS)
+    q = v / math.exp(-0.5 * r * r)
+    ki[0] = int(r / q * m)
+    wi[0] = q / m
+    wi[LAYERS - 1] = r / m
+    fi[0] = 1.0
+    fi[LAYERS - 1] = math.exp(-0.5 * r * r)
+    x_hi = r
+    for i in range(LAYERS - 2, 0, -1):
+        x = math.sqrt(-2.0 * math.log(v / x_hi + math.exp(-0.5 * x_hi * x_hi)))
+        ki[i + 1] = int(x / x_hi * m)
+        x_hi = x
+        fi[i] = math.exp(-0.5 * x * x)
+        wi[i] = x / m
+    for table in (ki, wi, fi):
+        table.setflags(write=False)
+    return ki, wi, fi
+
+
+# read-only constants, passed to the kernel as arguments
+_KI, _WI, _FI = _ziggurat_tables()
+_INV_R = 1.0 / ZIGGURAT_R
+
+_U11 = np.uint64(11)
+_U3 = np.uint64(3)
+_U24 = np.uint64(24)
+_U40 = np.uint64(40)
+_U1 = np.uint64(1)
+_U8 = np.uint64(8)
+_MASK8 = np.uint64(0xFF)
+_MASK52 = np.uint64(0x000FFFFFFFFFFFFF)
+_TO_UNIT = 1.0 / 9007199254740992.0
+
+
+@numba.njit(inline="always")
+def _next(a, b, c, w):
+    """One SFC64 round: ``(output, a, b, c, w)``."""
+    t = a + b + w
+    return t, b ^ (b >> _U11), c + (c << _U3), ((c << _U24) | (c >> _U40)) + t, w + _U1
+
+
+@numba.njit(cache=True, nogil=True)
+def _advance(state, rounds):
+    a, b, c, w = state[0], state[1], state[2], state[3]
+    for _ in range(rounds):
+        _, a, b, c, w = _next(a, b, c, w)
+    state[0], state[1], state[2], state[3] = a, b, c, w
+
+
+@numba.njit(cache=True, nogil=True)
+def fill_raw(state, out):
+    """Fill ``out`` (``uint64``) with the raw 64-bit outputs of SFC64; ``state`` advances in place."""
+    a, b, c, w = state[0], state[1], state[2], state[3]
+    for j in range(out.size):
+        t, a, b, c, w = _next(a, b, c, w)
+        out.flat[j] = t
+    state[0], state[1], state[2], state[3] = a, b, c, w
+
+
+@numba.njit(cache=True, nogil=True)
+def _slow(state, r, ki, wi, fi):
+    """The rest of one draw whose first 64 bits ``r`` fell outside the rectangles (1.5%).
+
+    Continues numpy's loop: the wedge test, or the tail beyond ``r`` (Marsaglia 1964), and fresh
+    draws after a rejection; ``state`` advances in place.
+    """
+    a, b, c, w = state[0], state[1], state[2], state[3]
+    while True:
+        idx = np.intp(r & _MASK8)
+        r = r >> _U8
+        rabs = (r >> _U1) & _MASK52
+        x = float(np.int64(rabs)) * wi[idx] * (1.0 - 2.0 * float(np.int64(r & _U1)))
+        if rabs < ki[idx]:
+            break
+        if idx == 0:
+            while True:
+                u, a, b, c, w = _next(a, b, c, w)
+                xx = -_INV_R * math.log1p(-float(np.int64(u >> _U11)) * _TO_UNIT)
+                u, a, b, c, w = _next(a, b, c, w)
+                yy = -math.log1p(-float(np.int64(u >> _U11)) * _TO_UNIT)
+                if yy + yy > xx * xx:
+                    break
+            x = -(ZIGGURAT_R + xx) if (rabs >> _U8) & _U1 else ZIGGURAT_R + xx
+            break
+        u, a, b, c, w = _next(a, b, c, w)
+        if (fi[idx - 1] - fi[idx]) * (float(np.int64(u >> _U11)) * _TO_UNIT) + fi[idx] < math.exp(-0.5 * x * x):
+            break  # under the density in the wedge
+        r, a, b, c, w = _next(a, b, c, w)
+    state[0], state[1], state[2], state[3] = a, b, c, w
+    return x
+
+
+@numba.njit(cache=True, nogil=True)
+def _fill(state, flat, ki, wi, fi):
+    a, b, c, w = state[0], state[1], state[2], state[3]
+    for j in range(flat.size):
+        r, a, b, c, w = _next(a, b, c, w)
+        idx = np.intp(r & _MASK8)
+        rabs = (r >> _U8 >> _U1) & _MASK52
+        if rabs < ki[idx]:  # inside the rectangle: 98.5% of draws
+            # rabs < 2**52: the signed conversion is exact; the sign by a product, without a branch
+            flat[j] = float(np.int64(rabs)) * wi[idx] * (1.0 - 2.0 * float(np.int64((r >> _U8) & _U1)))
+        else:
+            state[0], state[1], state[2], state[3] = a, b, c, w
+            flat[j] = _slow(state, r, ki, wi, fi)
+            a, b, c, w = state[0], state[1], state[2], state[3]
+    state[0], state[1], state[2], state[3] = a, b, c, w
+
+
+def fill_standard_normal(state: np.ndarray, out: np.ndarray) -> None:
+    """Fill the C-contiguous float64 array ``out`` with standard normals from the SFC64 ``state``.
+
+    ``state`` (``uint64[4]``) advances in place, so consecutive fills continue one stream: two
+    fills of ``n`` and ``m`` values give the same numbers as one fill of ``n + m``. The work is
+    a ``nogil`` kernel, so threads fill their own buffers in parallel.
+    """
+    if out.dtype != np.float64 or not out.flags.c_contiguous or not out.flags.writeable:
+        raise ValueError("out: expected a writeable C-contiguous float64 array")
+    _fill(state, out.reshape(-1), _KI, _WI, _FI)
+
+
+def sfc64_state(seed_seq: np.random.SeedSequence) -> np.ndarray:
+    """The SFC64 state (``uint64[4]``) numpy's ``SFC64(seed_seq)`` has after seeding."""
+    state = np.empty(4, dtype=np.uint64)
+    state[:3] = seed_seq.generate_state(3, np.uint64)
+    state[3] = 1
+    _advance(state, _WARMUP)
+    return state
