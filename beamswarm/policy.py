@@ -134,3 +134,15 @@ def build_policy(model, name: str) -> AffinePolicy:
         return Kx, L, k
 
     return AffinePolicy(name=name, gains=gains, m=model.m, n=model.n)
+
+
+def resolve_policy(model, policy, what: str = "policy") -> AffinePolicy:
+    """An :class:`AffinePolicy` for ``model``: given one (checked against its sizes) or built by name."""
+    if isinstance(policy, str):
+        return build_policy(model, policy)
+    if not isinstance(policy, AffinePolicy):
+        raise ModelError(f"{what}: expected a policy name or an AffinePolicy, got {type(policy).__name__}")
+    if (policy.m, policy.n) != (model.m, model.n):
+        raise ModelError(f"{what}: policy '{policy.name}' has gains for (m, n) = ({policy.m}, {policy.n}), "
+                         f"the model has ({model.m}, {model.n})")
+    return policy

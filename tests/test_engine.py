@@ -358,7 +358,7 @@ def test_bad_inputs_raise_with_the_field_name():
             simulate(model, "mfg", **{**ok, field: value})
     with pytest.raises(ModelError, match="policy"):
         simulate(model, "nash", **ok)
-    with pytest.raises(SimulationError, match=r"\(m, n\)"):
+    with pytest.raises(ModelError, match=r"\(m, n\)"):
         simulate(model, AffinePolicy.constant(np.zeros((1, 3))), **ok)
     bad = AffinePolicy.constant([[np.nan, 0.0]], name="broken")
     with pytest.raises(ModelError, match="gain K"):

@@ -51,7 +51,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import ModelError, SimulationError
-from ..policy import AffinePolicy, build_policy
+from ..policy import AffinePolicy, resolve_policy
 from . import _kernels as kn
 from ._normal import fill_standard_normal
 from ._rng import CHUNK, common_stream, own_stream, resolve_seed
@@ -91,18 +91,6 @@ def _count(name: str, value, minimum: int) -> int:
     if not isinstance(value, numbers.Integral) or isinstance(value, bool) or int(value) < minimum:
         raise SimulationError(f"{name}: expected an integer >= {minimum}, got {value!r}")
     return int(value)
-
-
-def _resolve_policy(model, policy, what: str) -> AffinePolicy:
-    if isinstance(policy, str):
-        return build_policy(model, policy)
-    if not isinstance(policy, AffinePolicy):
-        raise SimulationError(f"{what}: expected a policy name or an AffinePolicy, got {type(policy).__name__}")
-    if (policy.m, policy.n) != (model.m, model.n):
-        raise SimulationError(
-            f"{what}: policy '{policy.name}' has (m, n) = ({policy.m}, {policy.n}), the model ({model.m}, {model.n})"
-        )
-    return policy
 
 
 def _sample(policy: AffinePolicy, times, what: str):
@@ -495,8 +483,8 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
     threads = _count("threads", threads, 1)
     offset = _count("replicate_offset", replicate_offset, 0)
     every = max(1, K // 50) if save_every is None else _count("save_every", save_every, 1)
-    policy = _resolve_policy(model, policy, "policy")
-    deviator = None if deviator is None else _resolve_policy(model, deviator, "deviator")
+    policy = resolve_policy(model, policy, "policy")
+    deviator = None if deviator is None else resolve_policy(model, deviator, "deviator")
     injected = noise is not None
     if injected:
         noise = _check_noise(noise, model, R, K, N)

@@ -37,7 +37,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from ..errors import ModelError, SolverError
-from ..policy import AffinePolicy, build_policy
+from ..policy import AffinePolicy, resolve_policy
 from ._coupled import Coupled
 from . import _kernels as _k
 from ._gains import evaluator
@@ -48,16 +48,7 @@ RTOL = 1e-11
 
 def as_policy(model, policy) -> AffinePolicy:
     """Accept an :class:`AffinePolicy` or the name of a mean field policy."""
-    if isinstance(policy, str):
-        return build_policy(model, policy)
-    if not isinstance(policy, AffinePolicy):
-        raise ModelError(f"policy: expected an AffinePolicy or a policy name, got {type(policy).__name__}")
-    if (policy.m, policy.n) != (model.m, model.n):
-        raise ModelError(
-            f"policy '{policy.name}': gains are for m={policy.m}, n={policy.n}, "
-            f"but the model has m={model.m}, n={model.n}"
-        )
-    return policy
+    return resolve_policy(model, policy)
 
 
 def check_steps(steps) -> int:
