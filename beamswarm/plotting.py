@@ -168,7 +168,7 @@ def plot_chaos_vs_n(table, ax=None, *, level=0.95):
 
 
 def plot_mean_over_time(times, mean_avg, mean_second, eta, *, n_agents, replicates, state_names, ax=None):
-    """Empirical mean over agents against eta: replicate average, its CI, and the 95% spread of xbar_t."""
+    """Empirical mean over agents against eta (if given): replicate average and the 95% spread of xbar_t."""
     plt = _plt()
     n = mean_avg.shape[1]
     if ax is None:
@@ -179,7 +179,8 @@ def plot_mean_over_time(times, mean_avg, mean_second, eta, *, n_agents, replicat
         sd = np.sqrt(var[:, i])
         ax.fill_between(times, mean_avg[:, i] - 1.96 * sd, mean_avg[:, i] + 1.96 * sd, color=line.get_color(),
                         alpha=0.2, label=f"95% spread of xbar[{state_names[i]}]")
-        ax.plot(times, eta[:, i], "k--", lw=0.8, label="eta (mean field)" if i == 0 else None)
+        if eta is not None:
+            ax.plot(times, eta[:, i], "k--", lw=0.8, label="eta (mean field)" if i == 0 else None)
     ax.set_xlabel("time t [s]")
     ax.set_ylabel("empirical mean state [state units]")
     ax.set_title(f"Empirical mean over agents, N = {n_agents}, {replicates} replicates")
@@ -235,20 +236,9 @@ def plot_sweep_folder(out, *, prefix=""):
 
 def plot_simulation(res, ax=None):
     """Replicate average of the empirical mean over agents with the 95% spread of xbar_t."""
-    plt = _plt()
-    if ax is None:
-        _, ax = plt.subplots(figsize=(6.5, 4.2))
-    var = np.maximum(np.einsum("sii->si", res.mean_second) - res.mean_avg**2, 0.0)
-    for i, name in enumerate(res.state_names):
-        line, = ax.plot(res.save_times, res.mean_avg[:, i], label=f"mean of xbar[{name}]")
-        sd = 1.96 * np.sqrt(var[:, i])
-        ax.fill_between(res.save_times, res.mean_avg[:, i] - sd, res.mean_avg[:, i] + sd, color=line.get_color(),
-                        alpha=0.2, label=f"95% spread of xbar[{name}]")
-    ax.set_xlabel("time t [s]")
-    ax.set_ylabel("empirical mean state [state units]")
+    ax = plot_mean_over_time(res.save_times, res.mean_avg, res.mean_second, None, n_agents=res.n_agents,
+                             replicates=res.replicates, state_names=res.state_names, ax=ax)
     ax.set_title(f"{res.policy}: N = {res.n_agents}, R = {res.replicates}, K = {res.steps}")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=7)
     return ax
 
 

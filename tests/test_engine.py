@@ -19,22 +19,13 @@ from beamswarm.errors import BeamswarmError, ModelError, SimulationError
 from beamswarm.meanfield._continuous import dense
 from beamswarm.model import LQModel
 from beamswarm.policy import AffinePolicy, build_policy
+from conftest import paper_model
 
 ROOT = Path(__file__).resolve().parents[1]
 SEED = 20240611
 
 
-def paper(shared=False, **changes):
-    """The paper's example (own LoS per agent), or its shared-LoS variant."""
-    kw = dict(A=np.diag([1.5, 1.0]), B=[[1.0], [0.0]], Gamma=np.eye(2), D=math.sqrt(0.5) * np.eye(2),
-              D0=np.zeros((2, 0)), Q=np.diag([90.0, 30.0]), Qbar=np.diag([10.0, 5.0]), Q_T=np.eye(2),
-              Qbar_T=np.diag([4.5, 2.5]), R=[[130.0]], S=np.eye(2), S_T=np.eye(2), x0=[40.0, 20.0],
-              Sigma0=np.zeros((2, 2)), T=1.0, C=[[1.0, -1.0]], divergence=10.0, name="paper")
-    if shared:
-        kw.update(D=[[math.sqrt(0.5)], [0.0]], D0=[[0.0], [math.sqrt(0.5)]], shared=(False, True),
-                  name="shared_los")
-    kw.update(changes)
-    return LQModel(**kw)
+paper = paper_model
 
 
 PER_REPLICATE = ("cost", "cost_agent0", "mean_T", "mean_paths", "theta_sq_paths", "power_paths", "twin_cost",
