@@ -61,7 +61,6 @@ def printed_mfc_cost(model, steps):
 
     from beamswarm import AffinePolicy, limit_cost
     from beamswarm.meanfield import _discrete
-    from beamswarm.meanfield import _equations as eq
     from beamswarm.meanfield._continuous import dense
 
     times = np.linspace(0.0, model.T, steps + 1)
@@ -72,7 +71,6 @@ def printed_mfc_cost(model, steps):
     RB = np.linalg.solve(model.R, model.B.T)
     pol = AffinePolicy.from_grid(times, RB @ phi, np.zeros((steps + 1, model.m, model.n)), chi @ RB.T,
                                  name="mfc-as-printed")
-    del eq
     return limit_cost(model, pol)
 
 

@@ -112,8 +112,6 @@ class MeanFieldSolution:
 
 def _payoff(model, concept, times, phi, eta, chi, common):
     """Payoff parts by the trapezoid rule on the grid (consistent with Crank-Nicolson)."""
-    h = times[1] - times[0]
-    del h
     idio = 0.5 * np.sum(phi[0] * model.Sigma0) + trapezoid(np.einsum("ij,kji->k", model.rho, phi), times)
     if concept == "mfg":
         rate = np.array([eq.zeta_rate_mfg(model, p, e, c) for p, e, c in zip(phi, eta, chi)])

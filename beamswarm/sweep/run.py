@@ -151,7 +151,7 @@ def run_batch(model, policy, spec: SweepSpec, N: int, b: int, *, threads: int = 
         "cost": res.cost, "twin_cost": res.twin_cost, "control_variate": ell,
         "chaos_T": res.chaos_T_replicates, "mean_T": res.mean_T,
         "mean_avg": res.mean_avg, "mean_second": res.mean_second, "save_times": res.save_times,
-        "seed": np.array(res.seed), "wall_time": np.array(res.wall_time),
+        "seed": np.array(res.seed),
     }
 
 
