@@ -182,6 +182,38 @@ def test_unrolled_kernels_match_generic_kernel_bitwise():
                 assert np.any(p1 != 0.0)
 
 
+def test_kernel_exp_is_within_one_ulp_of_numpy():
+    """The vectorized exp of the power factor: degree-13 Taylor on |r| <= ln(2)/2 has truncation
+    error below 4e-18 relative, so only rounding is left (one ulp, measured; asserted <= 2)."""
+    g = np.random.default_rng(SEED)
+    x = np.concatenate([-700.0 * g.random(200_000), -g.random(50_000), [0.0, -0.0, -1e-300, -700.0]])
+    got = x.copy()
+    kn.exp_nonpositive(got, got.size)
+    want = np.exp(x)
+    assert np.max(np.abs(got - want) / np.spacing(want)) <= 2.0
+    tiny = np.array([-746.0, -1e5, -np.inf, np.nan])
+    kn.exp_nonpositive(tiny, tiny.size)
+    assert np.all(tiny <= 5e-324) and np.all(tiny >= 0.0)
+
+
+def test_overflow_flag_is_exact_at_the_threshold():
+    """The pass clears a chunk from its moments and otherwise looks at every state: one state
+    just past the threshold (or NaN) is flagged, one just below is not."""
+    no, rows = 2, 50
+    own = np.arange(no)
+    mats = np.zeros((kn.N_MATS, 2, 2))
+    work = np.zeros((1, kn.work_width(no, no, 1)))
+    Phi = np.eye(no)[None]
+    for value, flagged in ((kn.OVERFLOW, False), (np.nextafter(kn.OVERFLOW, np.inf), True), (np.nan, True),
+                           (-0.9 * kn.OVERFLOW, False)):
+        x = np.ones((1, rows, no))
+        x[0, 17, 1] = value
+        part = np.zeros((1, 1, kn.part_width(no)))
+        kn.pass_generic(x, x[:, :0], 0, 1, 0, rows, np.zeros((1, 1, rows, 0)), 0, 0, own, mats, 0, 1, Phi, Phi, 0,
+                        work, 1.0, False, True, False, part, 0, np.full(1, -1))
+        assert part[0, 0, -1] == (1.0 if flagged else 0.0), value
+
+
 # ----------------------------------------------------------------------------- convergence
 def test_zero_noise_mean_and_cost_converge_at_first_order():
     """D = 0, no common noise, Sigma0 = 0: the empirical mean is the Euler solution of the mean

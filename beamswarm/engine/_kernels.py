@@ -278,17 +278,138 @@ def init_rows(zi, mean_o, F, ref, coupling, x, y, part):
             part[o3 + j] = part[j]
 
 
+# --------------------------------------------------------------------------- exp and statistics
+_LN2_HI = 6.93147180369123816490e-01
+_LN2_LO = 1.90821492927058770002e-10
+_INV_LN2 = 1.44269504088896338700e+00
+#: ``2**-j`` for ``j = 0 .. 1099`` (subnormal past 1022, zero past 1074).
+_POW2 = np.ldexp(1.0, -np.arange(1100))
+_POW2.setflags(write=False)
+#: Agents per block of the save-time statistics (a multiple of 4, see :func:`_power_chaos`).
+_BLOCK = 1024
+
+
+@njit(cache=True, nogil=True, fastmath={"contract"})
+def exp_nonpositive(buf, m):
+    """``buf[:m] <- exp(buf[:m])`` for arguments ``<= 0`` (a loop the compiler vectorizes).
+
+    ``x = k ln 2 + r`` with ``k = round(x / ln 2)`` (``ln 2`` split in two parts, so ``r`` is
+    exact to about ``1e-19``), ``|r| <= ln(2)/2``, ``exp(r)`` by its Taylor polynomial of degree
+    13 (truncation below ``4e-18`` relative) and ``2**k`` from a table. Measured: within one ulp
+    of numpy's ``exp`` on ``[-700, 0]`` (tests). Arguments below ``-745`` (and NaN) give ``2**-1075``
+    rounded, i.e. 0 or the smallest subnormal; positive arguments are clipped to 0 (not used).
+    """
+    for j in range(m):
+        x = buf[j]
+        x = x if x >= -745.0 else -745.0
+        x = x if x <= 0.0 else 0.0
+        kf = np.floor(x * _INV_LN2 + 0.5)
+        r = (x - kf * _LN2_HI) - kf * _LN2_LO
+        q = 1.0 / 6227020800.0
+        q = q * r + 1.0 / 479001600.0
+        q = q * r + 1.0 / 39916800.0
+        q = q * r + 1.0 / 3628800.0
+        q = q * r + 1.0 / 362880.0
+        q = q * r + 1.0 / 40320.0
+        q = q * r + 1.0 / 5040.0
+        q = q * r + 1.0 / 720.0
+        q = q * r + 1.0 / 120.0
+        q = q * r + 1.0 / 24.0
+        q = q * r + 1.0 / 6.0
+        q = q * r + 0.5
+        q = q * r + 1.0
+        q = q * r + 1.0
+        buf[j] = q * _POW2[np.int32(-kf)]
+
+
+@njit(**_JIT)
+def _power_chaos(x, y, r, lo, hi, own, mats, p, work, wr, oth, pw, coupling):
+    """``(sum exp(-pw |theta|^2), sum |x - y|^2)`` over the rows ``lo..hi-1`` of ``x[r]``.
+
+    ``theta = theta_c + C_o x`` (``theta_c = work[wr, oth:]``, the shared states' part). The
+    exponentials are taken a block of :data:`_BLOCK` agents at a time and summed in four
+    interleaved partial sums (agent ``lo + j`` into sum ``j mod 4``, the last partial block
+    into the first), added as ``(s0 + s1) + (s2 + s3)``: a fixed order for a given chunk.
+    """
+    no = x.shape[2]
+    buf = np.empty(_BLOCK)
+    l0 = l1 = l2 = l3 = 0.0
+    chaos = 0.0
+    for b0 in range(lo, hi, _BLOCK):
+        b1 = min(hi, b0 + _BLOCK)
+        m = b1 - b0
+        for kk in range(b0, b1):
+            th2 = 0.0
+            for pp in range(p):
+                th = work[wr, oth + pp]
+                for a in range(no):
+                    th += mats[MAT_C, pp, own[a]] * x[r, kk, a]
+                th2 += th * th
+            buf[kk - b0] = -pw * th2
+            if coupling:
+                for a in range(no):
+                    d = x[r, kk, a] - y[r, kk, a]
+                    chaos += d * d
+        exp_nonpositive(buf, m)
+        q = m - m % 4
+        for j in range(0, q, 4):
+            l0 += buf[j]
+            l1 += buf[j + 1]
+            l2 += buf[j + 2]
+            l3 += buf[j + 3]
+        for j in range(q, m):
+            l0 += buf[j]
+    return (l0 + l1) + (l2 + l3), chaos
+
+
+@njit(**_JIT)
+def _any_overflow(x, r, lo, hi):
+    """Whether a component of the rows ``lo..hi-1`` of ``x[r]`` is beyond :data:`OVERFLOW` or not finite."""
+    for kk in range(lo, hi):
+        for a in range(x.shape[2]):
+            if not abs(x[r, kk, a]) <= OVERFLOW:
+                return True
+    return False
+
+
+@njit(**_JIT)
+def _moments_bound(part, pr, pc, o1, o2, no, work, wr, oref):
+    """Whether ``sqrt(S2_aa) + |ref_a| <= OVERFLOW / 2`` for every component ``a`` of the sums
+    at ``part[pr, pc, o1:]`` (S1) and ``o2`` (S2) about ``ref = work[wr, oref:]``.
+
+    Every agent's ``|x_a| <= |x_a - ref_a| + |ref_a| <= sqrt(S2_aa) + |ref_a|``, so this
+    clears a chunk of overflow without looking at its agents (the factor 1/2 covers rounding;
+    NaN or an infinite sum fails the test).
+    """
+    for a in range(no):
+        if not np.sqrt(part[pr, pc, o2 + a * no + a]) + abs(work[wr, oref + a]) <= 0.5 * OVERFLOW:
+            return False
+    return True
+
+
+@njit(**_JIT)
+def _overflow_flag(x, y, r, lo, hi, part, pr, pc, no, work, wr, oref, orefy, coupling):
+    """1.0 if a new state of the chunk overflowed, else 0.0: the moments clear the usual case;
+    otherwise the chunk's states are looked at one by one (so the verdict is exact)."""
+    o3 = no + no * no
+    clear = _moments_bound(part, pr, pc, 0, no, no, work, wr, oref)
+    if coupling:
+        clear = clear and _moments_bound(part, pr, pc, o3, o3 + no, no, work, wr, orefy)
+    if clear:
+        return 0.0
+    if _any_overflow(x, r, lo, hi) or (coupling and _any_overflow(y, r, lo, hi)):
+        return 1.0
+    return 0.0
+
+
 @njit(**_JIT)
 def _pass_generic(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, work, pw, coupling, update, save,
         part, pc, status):
     """Any sizes; see :func:`chunk_pass` (rows ``lo..hi-1`` of ``x[r]``, noise rows from
-    ``z[zr, zk, zlo]`` on, coefficients from ``work[wr]``, sums into ``part[pr, pc]``)."""
+    ``z[r, zk, zlo]`` on, coefficients from ``work[r]``, sums into ``part[r, pc]``)."""
     for r in range(r0, r1):
         if status[r] >= 0:
             continue
-        zr = r
-        wr = r
-        pr = r
         no = x.shape[2]
         n = work.shape[1] - 4 * no - p
         oc, ocy, oref, orefy, _oxb, oth = _work_offsets(n, no)
@@ -297,60 +418,44 @@ def _pass_generic(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy,
         o4 = 2 * no + no * no
         opw = 2 * no + 2 * no * no
         for j in range(part.shape[2]):
-            part[pr, pc, j] = 0.0
+            part[r, pc, j] = 0.0
+        if save:
+            power, chaos = _power_chaos(x, y, r, lo, hi, own, mats, p, work, r, oth, pw, coupling)
+            part[r, pc, opw] = power
+            part[r, pc, opw + 1] = chaos
+        if not update:
+            continue
         xn = np.empty(no)
         yn = np.empty(no)
-        power = 0.0
-        chaos = 0.0
-        flag = 0.0
         for kk in range(lo, hi):
             zz = zlo + kk - lo
-            if save:
-                th2 = 0.0
-                for pp in range(p):
-                    th = work[wr, oth + pp]
-                    for a in range(no):
-                        th += mats[MAT_C, pp, own[a]] * x[r, kk, a]
-                    th2 += th * th
-                power += np.exp(-pw * th2)
+            for a in range(no):
+                w = 0.0
+                for j in range(qo):
+                    w += mats[MAT_DO, a, j] * z[r, zk, zz, j]
+                v = work[r, oc + a] + w
+                for b in range(no):
+                    v += Phi[i, a, b] * x[r, kk, b]
+                xn[a] = v
                 if coupling:
-                    for a in range(no):
-                        d = x[r, kk, a] - y[r, kk, a]
-                        chaos += d * d
-            if update:
-                for a in range(no):
-                    w = 0.0
-                    for j in range(qo):
-                        w += mats[MAT_DO, a, j] * z[zr, zk, zz, j]
-                    v = work[wr, oc + a] + w
+                    v = work[r, ocy + a] + w
                     for b in range(no):
-                        v += Phi[i, a, b] * x[r, kk, b]
-                    xn[a] = v
-                    if not abs(v) <= OVERFLOW:
-                        flag = 1.0
-                    if coupling:
-                        v = work[wr, ocy + a] + w
-                        for b in range(no):
-                            v += Phiy[i, a, b] * y[r, kk, b]
-                        yn[a] = v
-                        if not abs(v) <= OVERFLOW:
-                            flag = 1.0
+                        v += Phiy[i, a, b] * y[r, kk, b]
+                    yn[a] = v
+            for a in range(no):
+                x[r, kk, a] = xn[a]
+                ea = xn[a] - work[r, oref + a]
+                part[r, pc, a] += ea
+                for b in range(no):
+                    part[r, pc, o2 + a * no + b] += ea * (xn[b] - work[r, oref + b])
+            if coupling:
                 for a in range(no):
-                    x[r, kk, a] = xn[a]
-                    ea = xn[a] - work[wr, oref + a]
-                    part[pr, pc, a] += ea
+                    y[r, kk, a] = yn[a]
+                    ea = yn[a] - work[r, orefy + a]
+                    part[r, pc, o3 + a] += ea
                     for b in range(no):
-                        part[pr, pc, o2 + a * no + b] += ea * (xn[b] - work[wr, oref + b])
-                if coupling:
-                    for a in range(no):
-                        y[r, kk, a] = yn[a]
-                        ea = yn[a] - work[wr, orefy + a]
-                        part[pr, pc, o3 + a] += ea
-                        for b in range(no):
-                            part[pr, pc, o4 + a * no + b] += ea * (yn[b] - work[wr, orefy + b])
-        part[pr, pc, opw] += power
-        part[pr, pc, opw + 1] += chaos
-        part[pr, pc, opw + 2] = flag
+                        part[r, pc, o4 + a * no + b] += ea * (yn[b] - work[r, orefy + b])
+        part[r, pc, opw + 2] = _overflow_flag(x, y, r, lo, hi, part, r, pc, no, work, r, oref, orefy, coupling)
 
 
 @njit(**_JIT)
@@ -358,113 +463,149 @@ def _pass_2(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, wo
         part, pc, status):
     """The generic pass unrolled for two own components and at most two noise columns.
 
-    Same arithmetic, in the same order, as the generic pass; the coefficients live in registers.
+    Same arithmetic, in the same order, as the generic pass; the coefficients live in registers
+    (``S2`` is symmetric: its off-diagonal sum is formed once, bitwise the generic pass's two).
     """
     for r in range(r0, r1):
         if status[r] >= 0:
             continue
-        zr = r
-        wr = r
-        pr = r
         n = work.shape[1] - 8 - p
         oc, ocy, oref, orefy, _oxb, oth = _work_offsets(n, 2)
+        for j in range(part.shape[2]):
+            part[r, pc, j] = 0.0
+        if save:
+            power, chaos = _power_chaos(x, y, r, lo, hi, own, mats, p, work, r, oth, pw, coupling)
+            part[r, pc, 12] = power
+            part[r, pc, 13] = chaos
+        if not update:
+            continue
         p00, p01, p10, p11 = Phi[i, 0, 0], Phi[i, 0, 1], Phi[i, 1, 0], Phi[i, 1, 1]
-        q00, q01, q10, q11 = Phiy[i, 0, 0], Phiy[i, 0, 1], Phiy[i, 1, 0], Phiy[i, 1, 1]
-        c0, c1 = work[wr, oc], work[wr, oc + 1]
-        e0_, e1_ = work[wr, ocy], work[wr, ocy + 1]
-        sh0, sh1 = work[wr, oref], work[wr, oref + 1]
-        u0, u1 = work[wr, orefy], work[wr, orefy + 1]
+        c0, c1 = work[r, oc], work[r, oc + 1]
+        sh0, sh1 = work[r, oref], work[r, oref + 1]
         d00, d10 = mats[MAT_DO, 0, 0], mats[MAT_DO, 1, 0]
         d01, d11 = mats[MAT_DO, 0, 1], mats[MAT_DO, 1, 1]
-        o0, o1 = own[0], own[1]
-        s0 = s1 = s00 = s01 = s10 = s11 = 0.0
-        t0 = t1 = t00 = t01 = t10 = t11 = 0.0
-        power = 0.0
-        chaos = 0.0
-        ok = True
-        for kk in range(lo, hi):
-            zz = zlo + kk - lo
-            a0 = x[r, kk, 0]
-            a1 = x[r, kk, 1]
-            if save:
-                th2 = 0.0
-                for pp in range(p):
-                    th = work[wr, oth + pp]
-                    th += mats[MAT_C, pp, o0] * a0
-                    th += mats[MAT_C, pp, o1] * a1
-                    th2 += th * th
-                power += np.exp(-pw * th2)
-                if coupling:
-                    d = a0 - y[r, kk, 0]
-                    chaos += d * d
-                    d = a1 - y[r, kk, 1]
-                    chaos += d * d
-            if update:
+        xr = x[r]
+        zr = z[r, zk]
+        s0 = s1 = s00 = s01 = s11 = 0.0
+        t0 = t1 = t00 = t01 = t11 = 0.0
+        if coupling:
+            q00, q01, q10, q11 = Phiy[i, 0, 0], Phiy[i, 0, 1], Phiy[i, 1, 0], Phiy[i, 1, 1]
+            e0_, e1_ = work[r, ocy], work[r, ocy + 1]
+            u0, u1 = work[r, orefy], work[r, orefy + 1]
+            yr = y[r]
+            for kk in range(lo, hi):
+                zz = zlo + kk - lo
                 w0 = 0.0
                 w1 = 0.0
-                if qo == 1:
-                    g = z[zr, zk, zz, 0]
+                if qo >= 1:
+                    g = zr[zz, 0]
                     w0 += d00 * g
                     w1 += d10 * g
-                elif qo == 2:
-                    g = z[zr, zk, zz, 0]
-                    h = z[zr, zk, zz, 1]
-                    w0 += d00 * g
+                if qo == 2:
+                    h = zr[zz, 1]
                     w0 += d01 * h
-                    w1 += d10 * g
                     w1 += d11 * h
+                a0 = xr[kk, 0]
+                a1 = xr[kk, 1]
                 v0 = c0 + w0
                 v0 += p00 * a0
                 v0 += p01 * a1
                 v1 = c1 + w1
                 v1 += p10 * a0
                 v1 += p11 * a1
-                ok &= abs(v0) <= OVERFLOW and abs(v1) <= OVERFLOW
-                x[r, kk, 0] = v0
-                x[r, kk, 1] = v1
+                xr[kk, 0] = v0
+                xr[kk, 1] = v1
                 e0 = v0 - sh0
                 e1 = v1 - sh1
                 s0 += e0
                 s00 += e0 * e0
                 s01 += e0 * e1
                 s1 += e1
-                s10 += e1 * e0
                 s11 += e1 * e1
-                if coupling:
-                    b0 = y[r, kk, 0]
-                    b1 = y[r, kk, 1]
-                    v0 = e0_ + w0
-                    v0 += q00 * b0
-                    v0 += q01 * b1
-                    v1 = e1_ + w1
-                    v1 += q10 * b0
-                    v1 += q11 * b1
-                    ok &= abs(v0) <= OVERFLOW and abs(v1) <= OVERFLOW
-                    y[r, kk, 0] = v0
-                    y[r, kk, 1] = v1
-                    e0 = v0 - u0
-                    e1 = v1 - u1
-                    t0 += e0
-                    t00 += e0 * e0
-                    t01 += e0 * e1
-                    t1 += e1
-                    t10 += e1 * e0
-                    t11 += e1 * e1
-        part[pr, pc, 0] = s0
-        part[pr, pc, 1] = s1
-        part[pr, pc, 2] = s00
-        part[pr, pc, 3] = s01
-        part[pr, pc, 4] = s10
-        part[pr, pc, 5] = s11
-        part[pr, pc, 6] = t0
-        part[pr, pc, 7] = t1
-        part[pr, pc, 8] = t00
-        part[pr, pc, 9] = t01
-        part[pr, pc, 10] = t10
-        part[pr, pc, 11] = t11
-        part[pr, pc, 12] = power
-        part[pr, pc, 13] = chaos
-        part[pr, pc, 14] = 0.0 if ok else 1.0
+                b0 = yr[kk, 0]
+                b1 = yr[kk, 1]
+                v0 = e0_ + w0
+                v0 += q00 * b0
+                v0 += q01 * b1
+                v1 = e1_ + w1
+                v1 += q10 * b0
+                v1 += q11 * b1
+                yr[kk, 0] = v0
+                yr[kk, 1] = v1
+                e0 = v0 - u0
+                e1 = v1 - u1
+                t0 += e0
+                t00 += e0 * e0
+                t01 += e0 * e1
+                t1 += e1
+                t11 += e1 * e1
+        elif qo == 2:
+            for kk in range(lo, hi):
+                zz = zlo + kk - lo
+                g = zr[zz, 0]
+                h = zr[zz, 1]
+                w0 = 0.0
+                w0 += d00 * g
+                w0 += d01 * h
+                w1 = 0.0
+                w1 += d10 * g
+                w1 += d11 * h
+                a0 = xr[kk, 0]
+                a1 = xr[kk, 1]
+                v0 = c0 + w0
+                v0 += p00 * a0
+                v0 += p01 * a1
+                v1 = c1 + w1
+                v1 += p10 * a0
+                v1 += p11 * a1
+                xr[kk, 0] = v0
+                xr[kk, 1] = v1
+                e0 = v0 - sh0
+                e1 = v1 - sh1
+                s0 += e0
+                s00 += e0 * e0
+                s01 += e0 * e1
+                s1 += e1
+                s11 += e1 * e1
+        else:
+            for kk in range(lo, hi):
+                zz = zlo + kk - lo
+                w0 = 0.0
+                w1 = 0.0
+                if qo == 1:
+                    g = zr[zz, 0]
+                    w0 += d00 * g
+                    w1 += d10 * g
+                a0 = xr[kk, 0]
+                a1 = xr[kk, 1]
+                v0 = c0 + w0
+                v0 += p00 * a0
+                v0 += p01 * a1
+                v1 = c1 + w1
+                v1 += p10 * a0
+                v1 += p11 * a1
+                xr[kk, 0] = v0
+                xr[kk, 1] = v1
+                e0 = v0 - sh0
+                e1 = v1 - sh1
+                s0 += e0
+                s00 += e0 * e0
+                s01 += e0 * e1
+                s1 += e1
+                s11 += e1 * e1
+        part[r, pc, 0] = s0
+        part[r, pc, 1] = s1
+        part[r, pc, 2] = s00
+        part[r, pc, 3] = s01
+        part[r, pc, 4] = s01
+        part[r, pc, 5] = s11
+        part[r, pc, 6] = t0
+        part[r, pc, 7] = t1
+        part[r, pc, 8] = t00
+        part[r, pc, 9] = t01
+        part[r, pc, 10] = t01
+        part[r, pc, 11] = t11
+        part[r, pc, 14] = _overflow_flag(x, y, r, lo, hi, part, r, pc, 2, work, r, oref, orefy, coupling)
 
 
 @njit(**_JIT)
@@ -474,62 +615,67 @@ def _pass_1(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, wo
     for r in range(r0, r1):
         if status[r] >= 0:
             continue
-        zr = r
-        wr = r
-        pr = r
         n = work.shape[1] - 4 - p
         oc, ocy, oref, orefy, _oxb, oth = _work_offsets(n, 1)
+        for j in range(part.shape[2]):
+            part[r, pc, j] = 0.0
+        if save:
+            power, chaos = _power_chaos(x, y, r, lo, hi, own, mats, p, work, r, oth, pw, coupling)
+            part[r, pc, 4] = power
+            part[r, pc, 5] = chaos
+        if not update:
+            continue
         p00 = Phi[i, 0, 0]
-        q00 = Phiy[i, 0, 0]
-        c0 = work[wr, oc]
-        e0_ = work[wr, ocy]
-        sh0 = work[wr, oref]
-        u0 = work[wr, orefy]
-        d00 = mats[MAT_DO, 0, 0]
-        o0 = own[0]
+        c0 = work[r, oc]
+        sh0 = work[r, oref]
+        d00 = mats[MAT_DO, 0, 0] if qo == 1 else 0.0
+        xr = x[r]
+        zr = z[r, zk]
         s0 = s00 = t0 = t00 = 0.0
-        power = 0.0
-        chaos = 0.0
-        ok = True
-        for kk in range(lo, hi):
-            zz = zlo + kk - lo
-            a0 = x[r, kk, 0]
-            if save:
-                th2 = 0.0
-                for pp in range(p):
-                    th = work[wr, oth + pp]
-                    th += mats[MAT_C, pp, o0] * a0
-                    th2 += th * th
-                power += np.exp(-pw * th2)
-                if coupling:
-                    d = a0 - y[r, kk, 0]
-                    chaos += d * d
-            if update:
+        if coupling:
+            q00 = Phiy[i, 0, 0]
+            e0_ = work[r, ocy]
+            u0 = work[r, orefy]
+            yr = y[r]
+            for kk in range(lo, hi):
                 w0 = 0.0
                 if qo == 1:
-                    w0 += d00 * z[zr, zk, zz, 0]
+                    w0 += d00 * zr[zlo + kk - lo, 0]
                 v0 = c0 + w0
-                v0 += p00 * a0
-                ok &= abs(v0) <= OVERFLOW
-                x[r, kk, 0] = v0
+                v0 += p00 * xr[kk, 0]
+                xr[kk, 0] = v0
                 e0 = v0 - sh0
                 s0 += e0
                 s00 += e0 * e0
-                if coupling:
-                    v0 = e0_ + w0
-                    v0 += q00 * y[r, kk, 0]
-                    ok &= abs(v0) <= OVERFLOW
-                    y[r, kk, 0] = v0
-                    e0 = v0 - u0
-                    t0 += e0
-                    t00 += e0 * e0
-        part[pr, pc, 0] = s0
-        part[pr, pc, 1] = s00
-        part[pr, pc, 2] = t0
-        part[pr, pc, 3] = t00
-        part[pr, pc, 4] = power
-        part[pr, pc, 5] = chaos
-        part[pr, pc, 6] = 0.0 if ok else 1.0
+                v0 = e0_ + w0
+                v0 += q00 * yr[kk, 0]
+                yr[kk, 0] = v0
+                e0 = v0 - u0
+                t0 += e0
+                t00 += e0 * e0
+        elif qo == 1:
+            for kk in range(lo, hi):
+                w0 = 0.0
+                w0 += d00 * zr[zlo + kk - lo, 0]
+                v0 = c0 + w0
+                v0 += p00 * xr[kk, 0]
+                xr[kk, 0] = v0
+                e0 = v0 - sh0
+                s0 += e0
+                s00 += e0 * e0
+        else:
+            for kk in range(lo, hi):
+                v0 = c0 + 0.0
+                v0 += p00 * xr[kk, 0]
+                xr[kk, 0] = v0
+                e0 = v0 - sh0
+                s0 += e0
+                s00 += e0 * e0
+        part[r, pc, 0] = s0
+        part[r, pc, 1] = s00
+        part[r, pc, 2] = t0
+        part[r, pc, 3] = t00
+        part[r, pc, 6] = _overflow_flag(x, y, r, lo, hi, part, r, pc, 1, work, r, oref, orefy, coupling)
 
 
 @njit(**_JIT)
