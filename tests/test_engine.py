@@ -183,8 +183,9 @@ def test_unrolled_kernels_match_generic_kernel_bitwise():
 
 
 def test_kernel_exp_is_within_one_ulp_of_numpy():
-    """The vectorized exp of the power factor: degree-13 Taylor on |r| <= ln(2)/2 has truncation
-    error below 4e-18 relative, so only rounding is left (one ulp, measured; asserted <= 2)."""
+    """The vectorized exp of the power factor: a 64-entry table and a degree-6 Taylor polynomial on
+    |r| <= ln(2)/128 (truncation below 4e-20 relative), so only rounding is left (about one ulp:
+    the table entry, the polynomial and the scaling each round once; asserted <= 2 ulp)."""
     g = np.random.default_rng(SEED)
     x = np.concatenate([-700.0 * g.random(200_000), -g.random(50_000), [0.0, -0.0, -1e-300, -700.0]])
     got = x.copy()

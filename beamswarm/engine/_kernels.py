@@ -66,8 +66,13 @@ replicates ``r0..r1-1`` itself, so that entering it costs once per step and batc
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
-from numba import njit
+from numba import njit, prange
+
+from ._normal import _FI, _KI, _WI, _fill
+from ._rng import CHUNK
 
 #: A state component beyond this magnitude (or not finite) counts as an overflow.
 OVERFLOW = 1e150
@@ -279,9 +284,25 @@ def init_rows(zi, mean_o, F, ref, coupling, x, y, part):
 
 
 # --------------------------------------------------------------------------- exp and statistics
-_LN2_HI = 6.93147180369123816490e-01
-_LN2_LO = 1.90821492927058770002e-10
-_INV_LN2 = 1.44269504088896338700e+00
+def _exp_tables():
+    """``(hi, lo, inv, T)``: ``ln(2)/64`` split as ``hi + lo`` (``hi`` with 32 significant bits,
+    so ``k hi`` is exact for ``|k| < 2**20``), ``64/ln 2``, and ``T[j] = 2**(j/64)`` correctly
+    rounded (from 40-digit decimals)."""
+    import decimal
+
+    with decimal.localcontext() as ctx:
+        ctx.prec = 40
+        step = decimal.Decimal(2).ln() / 64
+        mant, expo = math.frexp(float(step))
+        hi = math.ldexp(math.floor(mant * 2.0 ** 32) / 2.0 ** 32, expo)
+        lo = float(step - decimal.Decimal(hi))
+        inv = float(1 / step)
+        T = np.array([float(decimal.Decimal(2) ** (decimal.Decimal(j) / 64)) for j in range(64)])
+    T.setflags(write=False)
+    return hi, lo, inv, T
+
+
+_EXP_HI, _EXP_LO, _EXP_INV, _EXP_T = _exp_tables()
 #: ``2**-j`` for ``j = 0 .. 1099`` (subnormal past 1022, zero past 1074).
 _POW2 = np.ldexp(1.0, -np.arange(1100))
 _POW2.setflags(write=False)
@@ -293,33 +314,32 @@ _BLOCK = 1024
 def exp_nonpositive(buf, m):
     """``buf[:m] <- exp(buf[:m])`` for arguments ``<= 0`` (a loop the compiler vectorizes).
 
-    ``x = k ln 2 + r`` with ``k = round(x / ln 2)`` (``ln 2`` split in two parts, so ``r`` is
-    exact to about ``1e-19``), ``|r| <= ln(2)/2``, ``exp(r)`` by its Taylor polynomial of degree
-    13 (truncation below ``4e-18`` relative) and ``2**k`` from a table. Measured: within one ulp
-    of numpy's ``exp`` on ``[-700, 0]`` (tests). Arguments below ``-745`` (and NaN) give ``2**-1075``
-    rounded, i.e. 0 or the smallest subnormal; positive arguments are clipped to 0 (not used).
+    ``x = (64 k + j) ln(2)/64 + r`` with ``64 k + j = round(64 x / ln 2)``, ``0 <= j < 64``,
+    ``|r| <= ln(2)/128`` (exact to about ``1e-20``: ``ln(2)/64`` is split in two parts), then
+    ``exp(x) = 2**k T[j] (1 + p(r))`` with ``p`` the Taylor polynomial of ``e^r - 1`` of degree 6
+    (truncation below ``4e-20`` relative) and ``2**k`` from a table. Measured: within one ulp
+    of numpy's ``exp`` on ``[-700, 0]`` (tests), about 1.5x faster than the libm call here.
+    Arguments below ``-745`` (and NaN) give 0 (or the smallest subnormal); positive arguments
+    are clipped to 0 (not used: the callers pass ``-pw |theta|^2``).
     """
-    for j in range(m):
-        x = buf[j]
+    for i in range(m):
+        x = buf[i]
         x = x if x >= -745.0 else -745.0
         x = x if x <= 0.0 else 0.0
-        kf = np.floor(x * _INV_LN2 + 0.5)
-        r = (x - kf * _LN2_HI) - kf * _LN2_LO
-        q = 1.0 / 6227020800.0
-        q = q * r + 1.0 / 479001600.0
-        q = q * r + 1.0 / 39916800.0
-        q = q * r + 1.0 / 3628800.0
-        q = q * r + 1.0 / 362880.0
-        q = q * r + 1.0 / 40320.0
-        q = q * r + 1.0 / 5040.0
-        q = q * r + 1.0 / 720.0
+        kf = np.floor(x * _EXP_INV + 0.5)
+        r = (x - kf * _EXP_HI) - kf * _EXP_LO
+        ki = np.int32(kf)
+        j = ki & 63
+        k = (ki - j) >> 6
+        q = 1.0 / 720.0
         q = q * r + 1.0 / 120.0
         q = q * r + 1.0 / 24.0
         q = q * r + 1.0 / 6.0
         q = q * r + 0.5
         q = q * r + 1.0
-        q = q * r + 1.0
-        buf[j] = q * _POW2[np.int32(-kf)]
+        q = q * r
+        t = _EXP_T[j]
+        buf[i] = (t + t * q) * _POW2[-k]
 
 
 @njit(**_JIT)
@@ -338,15 +358,33 @@ def _power_chaos(x, y, r, lo, hi, own, mats, p, work, wr, oth, pw, coupling):
     for b0 in range(lo, hi, _BLOCK):
         b1 = min(hi, b0 + _BLOCK)
         m = b1 - b0
-        for kk in range(b0, b1):
-            th2 = 0.0
-            for pp in range(p):
-                th = work[wr, oth + pp]
-                for a in range(no):
-                    th += mats[MAT_C, pp, own[a]] * x[r, kk, a]
-                th2 += th * th
-            buf[kk - b0] = -pw * th2
-            if coupling:
+        if p == 1 and no <= 2:  # the usual sizes, unrolled (the same arithmetic)
+            t_c = work[wr, oth]
+            k0 = mats[MAT_C, 0, own[0]]
+            k1 = mats[MAT_C, 0, own[1]] if no == 2 else 0.0
+            xr = x[r, b0:b1]
+            if no == 2:
+                for j in range(m):
+                    th = t_c
+                    th += k0 * xr[j, 0]
+                    th += k1 * xr[j, 1]
+                    buf[j] = -pw * (th * th)
+            else:
+                for j in range(m):
+                    th = t_c
+                    th += k0 * xr[j, 0]
+                    buf[j] = -pw * (th * th)
+        else:
+            for kk in range(b0, b1):
+                th2 = 0.0
+                for pp in range(p):
+                    th = work[wr, oth + pp]
+                    for a in range(no):
+                        th += mats[MAT_C, pp, own[a]] * x[r, kk, a]
+                    th2 += th * th
+                buf[kk - b0] = -pw * th2
+        if coupling:
+            for kk in range(b0, b1):
                 for a in range(no):
                     d = x[r, kk, a] - y[r, kk, a]
                     chaos += d * d
@@ -484,17 +522,17 @@ def _pass_2(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, wo
         sh0, sh1 = work[r, oref], work[r, oref + 1]
         d00, d10 = mats[MAT_DO, 0, 0], mats[MAT_DO, 1, 0]
         d01, d11 = mats[MAT_DO, 0, 1], mats[MAT_DO, 1, 1]
-        xr = x[r]
-        zr = z[r, zk]
+        xr = x[r, lo:hi]
+        zr = z[r, zk, zlo:zlo + hi - lo]
         s0 = s1 = s00 = s01 = s11 = 0.0
         t0 = t1 = t00 = t01 = t11 = 0.0
         if coupling:
             q00, q01, q10, q11 = Phiy[i, 0, 0], Phiy[i, 0, 1], Phiy[i, 1, 0], Phiy[i, 1, 1]
             e0_, e1_ = work[r, ocy], work[r, ocy + 1]
             u0, u1 = work[r, orefy], work[r, orefy + 1]
-            yr = y[r]
-            for kk in range(lo, hi):
-                zz = zlo + kk - lo
+            yr = y[r, lo:hi]
+            for kk in range(hi - lo):
+                zz = kk
                 w0 = 0.0
                 w1 = 0.0
                 if qo >= 1:
@@ -540,8 +578,8 @@ def _pass_2(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, wo
                 t1 += e1
                 t11 += e1 * e1
         elif qo == 2:
-            for kk in range(lo, hi):
-                zz = zlo + kk - lo
+            for kk in range(hi - lo):
+                zz = kk
                 g = zr[zz, 0]
                 h = zr[zz, 1]
                 w0 = 0.0
@@ -568,8 +606,8 @@ def _pass_2(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, wo
                 s1 += e1
                 s11 += e1 * e1
         else:
-            for kk in range(lo, hi):
-                zz = zlo + kk - lo
+            for kk in range(hi - lo):
+                zz = kk
                 w0 = 0.0
                 w1 = 0.0
                 if qo == 1:
@@ -629,18 +667,18 @@ def _pass_1(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, wo
         c0 = work[r, oc]
         sh0 = work[r, oref]
         d00 = mats[MAT_DO, 0, 0] if qo == 1 else 0.0
-        xr = x[r]
-        zr = z[r, zk]
+        xr = x[r, lo:hi]
+        zr = z[r, zk, zlo:zlo + hi - lo]
         s0 = s00 = t0 = t00 = 0.0
         if coupling:
             q00 = Phiy[i, 0, 0]
             e0_ = work[r, ocy]
             u0 = work[r, orefy]
-            yr = y[r]
-            for kk in range(lo, hi):
+            yr = y[r, lo:hi]
+            for kk in range(hi - lo):
                 w0 = 0.0
                 if qo == 1:
-                    w0 += d00 * zr[zlo + kk - lo, 0]
+                    w0 += d00 * zr[kk, 0]
                 v0 = c0 + w0
                 v0 += p00 * xr[kk, 0]
                 xr[kk, 0] = v0
@@ -654,9 +692,9 @@ def _pass_1(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, wo
                 t0 += e0
                 t00 += e0 * e0
         elif qo == 1:
-            for kk in range(lo, hi):
+            for kk in range(hi - lo):
                 w0 = 0.0
-                w0 += d00 * zr[zlo + kk - lo, 0]
+                w0 += d00 * zr[kk, 0]
                 v0 = c0 + w0
                 v0 += p00 * xr[kk, 0]
                 xr[kk, 0] = v0
@@ -664,7 +702,7 @@ def _pass_1(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, wo
                 s0 += e0
                 s00 += e0 * e0
         else:
-            for kk in range(lo, hi):
+            for kk in range(hi - lo):
                 v0 = c0 + 0.0
                 v0 += p00 * xr[kk, 0]
                 xr[kk, 0] = v0
@@ -1130,3 +1168,100 @@ def run_block(phase, i0, i1, n_steps, dt, n_agents, own, shr, mats, dims, pw, Ph
                            False, True, part, c, status)
         terminal(n_agents, own, shr, mats, dims, gains, H, pw, save_slot[n_steps], coupling, part, st, work, grid,
                  scalars, status, vec)
+
+
+# --------------------------------------------------------------------------- chunk-parallel driver
+# One replicate with more agents than one chunk: every step runs the replicate-level first half
+# (_begin), then each agent chunk's own-noise draws (from the chunk's SFC64 stream) and its pass,
+# the chunks spread over threads by a numba prange over groups of consecutive chunks, then the
+# second half (_end). The step loop is compiled, so a step costs one parallel launch (a few
+# microseconds with OpenMP) instead of several Python calls per chunk. Each chunk writes its
+# sums to its own row of ``part`` and _end combines them in chunk order: the numbers depend
+# neither on the thread count nor on the groups, and equal run_block's bitwise (tests).
+# (Kept in this file: numba's on-disk cache of a function is invalidated by changes to the
+# file that defines it, not to the files of the functions it calls.)
+_PJIT = dict(cache=True, nogil=True, parallel=True)
+
+
+@njit(**_PJIT)
+def init_chunked(n_agents, groups, states, r0, init_mean, F, x0, own, coupling, chunk_rows, bufs, zi0, x, y, st,
+                 part):
+    """Initial states of the replicate: chunk ``c`` draws its agents' ``r0`` normals each from
+    ``states[c]`` (agent 0's, the first of chunk 0, go to ``zi0``)."""
+    no = own.shape[0]
+    ref0 = np.empty(no)
+    for j in range(no):
+        ref0[j] = x0[own[j]]
+    G = groups.shape[0] - 1
+    for g in prange(G):
+        buf = bufs[g]
+        for c in range(groups[g], groups[g + 1]):
+            lo = c * CHUNK
+            hi = min(n_agents, lo + CHUNK)
+            cnt = (hi - lo) * r0
+            zi = buf[:cnt].reshape((hi - lo, r0))
+            _fill(states[c], buf[:cnt], _KI, _WI, _FI)
+            skip = 0
+            if c == 0:
+                skip = 1
+                for l in range(r0):
+                    zi0[0, l] = zi[0, l]
+            rlo, rhi = chunk_rows[c], chunk_rows[c + 1]
+            init_rows(zi[skip:], init_mean, F, ref0, coupling, x[0, rlo:rhi], y[0, rlo:rhi], part[0, c])
+    init_replicate(zi0, init_mean, F, x0, own, coupling, st, part)
+
+
+@njit(**_PJIT)
+def _chunk_passes(n_agents, groups, states, qo, p, own, mats, Phi, Phiy, i, work, pw, coupling, update, save,
+                  chunk_rows, bufs, z0, x, y, part, status):
+    """Every chunk's draws (if ``update``) and pass, the groups in parallel."""
+    G = groups.shape[0] - 1
+    for g in prange(G):
+        buf = bufs[g]
+        z = buf.reshape((1, 1, CHUNK, qo))
+        for c in range(groups[g], groups[g + 1]):
+            lo = c * CHUNK
+            hi = min(n_agents, lo + CHUNK)
+            skip = 0
+            if update:
+                _fill(states[c], buf[:(hi - lo) * qo], _KI, _WI, _FI)
+            if c == 0:
+                skip = 1
+                if update:
+                    for l in range(qo):
+                        z0[0, 0, 0, l] = buf[l]
+            _pass(x, y, 0, 1, chunk_rows[c], chunk_rows[c + 1], z, 0, skip, own, mats, qo, p, Phi, Phiy, i, work,
+                     pw, coupling, update, save, part, c, status)
+
+
+@njit(**_JIT)
+def run_chunked(i0, i1, n_steps, dt, n_agents, own, shr, mats, dims, pw, Phi, Phiy, gains, H, save_slot, coupling,
+                chunk_rows, groups, states, common, bufs, z0, dW0, x, y, st, work, part, grid, scalars, status):
+    """Steps ``i0 .. i1-1`` of one replicate (and its terminal step if ``i1 == n_steps``).
+
+    ``states[c]`` is chunk ``c``'s SFC64 state, ``common`` the replicate's common-noise state
+    (drawn from only if ``dims[DIM_Q0] > 0``); ``bufs[g]`` holds group ``g``'s draws of one
+    chunk; ``z0, dW0`` agent 0's own and the common draws of the step. Stops after a step
+    that overflowed (``status[0] >= 0``).
+    """
+    n, m, p, q0, qo = dims[DIM_N], dims[DIM_M], dims[DIM_P], dims[DIM_Q0], dims[DIM_QO]
+    no = own.shape[0]
+    N = int(n_agents)
+    vec = np.zeros((1, N_VEC * max(max(n, m), max(p, 1))))
+    for i in range(i0, i1):
+        if q0 > 0:
+            _fill(common, dW0[0, 0], _KI, _WI, _FI)
+        _begin(i, 0, 0, 1, dt, n_agents, own, shr, mats, dims, pw, gains, H, dW0, save_slot, coupling, st, work,
+                  grid, status, vec)
+        _chunk_passes(N, groups, states, qo, p, own, mats, Phi, Phiy, i, work, pw, coupling, True, save_slot[i] >= 0,
+                      chunk_rows, bufs, z0, x, y, part, status)
+        _end(i, 0, 0, 1, dt, n_agents, own, mats, dims, gains, z0, 0, dW0, save_slot, coupling, part, st, work,
+                grid, status, vec)
+        if status[0] >= 0:
+            return
+    if i1 == n_steps:
+        _theta_shared(mats, shr, p, st, work, 4 * no + n, 0, 1, status)
+        _chunk_passes(N, groups, states, qo, p, own, mats, Phi, Phiy, 0, work, pw, coupling, False, True, chunk_rows,
+                      bufs, z0, x, y, part, status)
+        terminal(n_agents, own, shr, mats, dims, gains, H, pw, save_slot[n_steps], coupling, part, st, work, grid,
+                    scalars, status, vec)

@@ -23,6 +23,11 @@ relative but not bitwise. So the normals are not numpy's bit for bit: most diffe
 draw for draw in the last bits (at most ``4e-14`` relative in ``10**7`` draws, with no draw
 accepted by one and rejected by the other there, which would make the streams part). The
 distribution is the exact normal either way, up to the tables' rounding.
+
+The chunk-parallel driver of :mod:`beamswarm.engine._kernels` compiles ``_fill`` into its own
+code, and numba's on-disk cache only notices changes to a function's own file: after editing
+this file, delete the cache (``find beamswarm -name '*.nb[ci]' -delete``). The drivers'
+bitwise-agreement test fails on a stale cache.
 """
 
 from __future__ import annotations

@@ -9,8 +9,9 @@ variant, which needs half the normals), in one process:
     step, the same costs and save-time statistics (timed on fewer steps: its rate per step is
     constant);
 (c) an RNG-only loop drawing the engine's number of normals per step with the engine's own
-    generator (an SFC64 state and :func:`beamswarm.engine._normal.fill_standard_normal` into a
-    buffer, one thread). The numpy baseline (b) keeps numpy's ``Generator``, as a user would.
+    generator (SFC64 states and :func:`beamswarm.engine._normal.fill_standard_normal` into
+    buffers) on as many threads as the engine, and on one thread for reference. The numpy
+    baseline (b) keeps numpy's ``Generator``, as a user would.
 
 Rates are agent-steps per second and normals per second. Memory: the peak of numpy allocations
 during the run (``tracemalloc``: the engine's states and buffers are numpy arrays), and the
@@ -26,6 +27,7 @@ import os
 import resource
 import time
 import tracemalloc
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -34,12 +36,15 @@ import numpy as np
 from ..policy import build_policy
 from . import _kernels, _normal
 from ._normal import fill_standard_normal, sfc64_state
+from ._rng import CHUNK
 from .simulate import simulate
 
 DEFAULT_AGENTS = (100_000, 1_000_000)
 DEFAULT_STEPS = 200
 #: Steps of the (slow) numpy baseline; its per-step cost does not depend on the step.
 NUMPY_STEPS = 20
+#: Timed runs of every measurement (the fastest counts: the least disturbed by the machine).
+REPEAT = 3
 
 
 def paper_models():
@@ -96,18 +101,33 @@ def numpy_euler(model, policy, *, n_agents, steps, rng, save_every):
     return float(np.mean(cost)), float(power[-1])
 
 
-def rng_only(normals_per_step, steps, seed):
-    """Seconds to draw ``steps`` times ``normals_per_step`` normals (the engine's sampler, one stream, one thread)."""
-    state = sfc64_state(np.random.SeedSequence(seed))
-    buf = np.empty(min(normals_per_step, 2 ** 17))
-    full, rest = divmod(normals_per_step, buf.size)
-    fill_standard_normal(state, buf[:1])  # compiled (or loaded) before the clock starts
+def rng_only(normals_per_step, steps, seed, threads=1):
+    """Seconds to draw ``steps`` times ``normals_per_step`` normals with the engine's sampler.
+
+    ``threads`` threads draw in parallel, each from its own stream into its own buffer, each
+    ``normals_per_step / threads`` normals per step (no barrier between steps: an upper bound of
+    the rate an engine on as many threads could draw at).
+    """
+    share = [normals_per_step * (w + 1) // threads - normals_per_step * w // threads for w in range(threads)]
+    states = [sfc64_state(np.random.SeedSequence(seed, spawn_key=(w,))) for w in range(threads)]
+    bufs = [np.empty(max(1, min(count, 2 ** 17))) for count in share]
+    fill_standard_normal(states[0], bufs[0][:1])  # compiled (or loaded) before the clock starts
+
+    def draw(w):
+        buf, state = bufs[w], states[w]
+        full, rest = divmod(share[w], buf.size)
+        for _ in range(steps):
+            for _ in range(full):
+                fill_standard_normal(state, buf)
+            if rest:
+                fill_standard_normal(state, buf[:rest])
+
     t = time.perf_counter()
-    for _ in range(steps):
-        for _ in range(full):
-            fill_standard_normal(state, buf)
-        if rest:
-            fill_standard_normal(state, buf[:rest])
+    if threads == 1:
+        draw(0)
+    else:
+        with ThreadPoolExecutor(threads) as pool:
+            list(pool.map(draw, range(threads)))
     return time.perf_counter() - t
 
 
@@ -158,7 +178,7 @@ class BenchResult:
 
 
 def _compile_source():
-    kernels = (_kernels.run_block, _kernels.chunk_pass, _normal._fill)
+    kernels = (_kernels.run_block, _kernels.run_chunked, _kernels.init_chunked, _normal._fill)
     hits = sum(sum(k.stats.cache_hits.values()) for k in kernels)
     misses = sum(sum(k.stats.cache_misses.values()) for k in kernels)
     if misses:
@@ -167,7 +187,7 @@ def _compile_source():
 
 
 def run_bench(*, agents=DEFAULT_AGENTS, steps=DEFAULT_STEPS, threads=None, numpy_steps=NUMPY_STEPS,
-              models=None, seed=0, progress=None) -> BenchResult:
+              models=None, seed=0, progress=None, repeat=REPEAT) -> BenchResult:
     """Time the engine, the numpy baseline and the RNG-only loop (see the module docstring).
 
     Parameters
@@ -186,6 +206,8 @@ def run_bench(*, agents=DEFAULT_AGENTS, steps=DEFAULT_STEPS, threads=None, numpy
         Seed of every run.
     progress : callable, optional
         Called with a line of text after each measurement.
+    repeat : int
+        Every measurement (engine, numpy, RNG-only) is timed ``repeat`` times; the fastest counts.
     """
     threads = threads or os.cpu_count() or 1
     models = paper_models() if models is None else models
@@ -196,6 +218,8 @@ def run_bench(*, agents=DEFAULT_AGENTS, steps=DEFAULT_STEPS, threads=None, numpy
         for model in models.values():
             simulate(model, "mfg", n_agents=3, replicates=2, steps=2, rng=seed, threads=1)
             simulate(model, "mfg", n_agents=3, replicates=1, steps=2, rng=seed, threads=1, coupling=True)
+            # the chunk-parallel driver (and numba's thread pool)
+            simulate(model, "mfg", n_agents=CHUNK + 2, replicates=1, steps=2, rng=seed, threads=threads)
         return time.perf_counter() - t
 
     first = tiny()
@@ -207,8 +231,8 @@ def run_bench(*, agents=DEFAULT_AGENTS, steps=DEFAULT_STEPS, threads=None, numpy
         policy = build_policy(model, "mfg")
         for N in agents:
             save_every = max(1, steps // 50)
-            res = simulate(model, policy, n_agents=N, replicates=1, steps=steps, rng=seed, threads=threads,
-                           save_every=save_every)
+            res = min((simulate(model, policy, n_agents=N, replicates=1, steps=steps, rng=seed, threads=threads,
+                                save_every=save_every) for _ in range(repeat)), key=lambda r: r.wall_time)
             eng_rate = res.agent_steps_per_s
             eng_normals = res.normals / res.wall_time
             tracemalloc.start()
@@ -216,19 +240,25 @@ def run_bench(*, agents=DEFAULT_AGENTS, steps=DEFAULT_STEPS, threads=None, numpy
                      save_every=save_every)
             _, peak = tracemalloc.get_traced_memory()
             tracemalloc.stop()
-            t = time.perf_counter()
-            np_cost, _ = numpy_euler(model, policy, n_agents=N, steps=numpy_steps,
-                                     rng=np.random.default_rng(seed), save_every=max(1, numpy_steps // 50))
-            np_rate = N * numpy_steps / (time.perf_counter() - t)
+            np_s = math.inf
+            for _ in range(repeat):
+                t = time.perf_counter()
+                np_cost, _ = numpy_euler(model, policy, n_agents=N, steps=numpy_steps,
+                                         rng=np.random.default_rng(seed), save_every=max(1, numpy_steps // 50))
+                np_s = min(np_s, time.perf_counter() - t)
+            np_rate = N * numpy_steps / np_s
             per_step = (res.normals - N * _init_normals(model)) // steps
-            rng_s = rng_only(per_step, steps, seed)
+            rng_s = min(rng_only(per_step, steps, seed, threads) for _ in range(repeat))
             rng_rate = per_step * steps / rng_s
+            rng_1 = per_step * steps / (rng_s if threads == 1 else min(rng_only(per_step, steps, seed, 1)
+                                                                        for _ in range(repeat)))
             row = {
                 "model": name, "n_agents": N, "steps": steps, "threads": threads,
                 "normals_per_agent_step": per_step / N,
                 "engine_s": res.wall_time, "engine_agent_steps_per_s": eng_rate,
                 "engine_normals_per_s": eng_normals, "engine_peak_mb": peak / 2 ** 20,
                 "numpy_agent_steps_per_s": np_rate, "rng_s": rng_s, "rng_normals_per_s": rng_rate,
+                "rng_1thread_normals_per_s": rng_1,
                 "engine_over_numpy": eng_rate / np_rate, "engine_over_rng": eng_normals / rng_rate,
                 "engine_cost": res.cost_mean, "numpy_cost": np_cost,
             }
@@ -236,8 +266,9 @@ def run_bench(*, agents=DEFAULT_AGENTS, steps=DEFAULT_STEPS, threads=None, numpy
             say(f"{name} N={N}: engine {eng_rate:.3g} agent-steps/s ({eng_normals:.3g} normals/s), numpy "
                 f"{np_rate:.3g}, rng-only {rng_rate:.3g} normals/s")
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    notes = ["engine/numpy: ratio of agent-steps/s; engine/rng: ratio of normals/s (rng-only is one thread of the "
-             "engine's own sampler, numba SFC64 + ziggurat; the numpy baseline draws with numpy's Generator).",
+    notes = [f"engine/numpy: ratio of agent-steps/s; engine/rng: ratio of normals/s, rng-only on the engine's "
+             f"{threads} thread(s) (the engine's own sampler, numba SFC64 + ziggurat; the numpy baseline draws "
+             "with numpy's Generator).",
              "peak MB (traced): tracemalloc peak of numpy allocations during an engine run."]
     return BenchResult(rows=rows, threads=threads, steps=steps, numpy_steps=numpy_steps, compile_s=compile_s,
                        compile_source=source, peak_rss_mb=rss, cpu_count=os.cpu_count() or 1, notes=notes)

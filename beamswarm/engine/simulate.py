@@ -27,16 +27,16 @@ Random streams are keyed by the global replicate index and a fixed-size agent ch
 are blocked. Every sum over agents is formed per chunk, in agent order, and the chunks' sums
 are combined in chunk order, whoever computed them. Two drivers share that arithmetic:
 
-* whole replicates per thread (batches stepped in lockstep), when ``N <= CHUNK`` or there are
-  at least ``4 * threads`` replicates;
-* otherwise replicate after replicate, each step split over the chunks, the chunks shared out
-  over the threads (a barrier per step).
+* whole replicates per thread (batches stepped in lockstep by numba ``nogil`` kernels on a
+  :class:`concurrent.futures.ThreadPoolExecutor`), when ``N <= CHUNK``, when there are at least
+  ``4 * threads`` replicates, or with injected noise;
+* otherwise replicate after replicate, the whole step loop compiled
+  (:func:`beamswarm.engine._kernels.run_chunked`): each step's chunks, draws included, shared
+  out over numba's threads (``prange``; ``threads`` sets ``numba.set_num_threads`` for the call).
 
 So ``threads=1`` and ``threads=2``, and one call or several with ``replicate_offset``, give
-bitwise identical per-replicate results. Kernels are numba ``nogil`` functions driven by a
-:class:`concurrent.futures.ThreadPoolExecutor`; the normals are drawn by the ``nogil`` numba
-ziggurat :func:`beamswarm.engine._normal.fill_standard_normal` into the same buffers, so the
-drawing, which dominates, runs in parallel too.
+bitwise identical per-replicate results. The normals come from the ``nogil`` numba ziggurat
+:func:`beamswarm.engine._normal.fill_standard_normal`, so the drawing runs in parallel too.
 """
 
 from __future__ import annotations
@@ -48,6 +48,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from ..errors import ModelError, SimulationError
@@ -344,10 +345,14 @@ def _run_batch(plan, streams_of, lo, hi, store, s_lo, tick):
 
 
 # --------------------------------------------------------------------------- chunked driver
-def _run_chunked(plan, streams, r_local, store, pool, threads, tick):
-    """One replicate with several agent chunks; each step is split over the chunks."""
-    N, no, n, K, dt = plan.N, plan.no, plan.n, plan.K, plan.dt
-    Nf = float(N)
+#: Steps per call of the compiled chunk-parallel driver (between progress ticks).
+_STEPS_PER_CALL = 8
+
+
+def _run_chunked(plan, streams, r_local, store, threads, tick):
+    """One replicate with several agent chunks, each step split over the chunks in numba
+    (:func:`beamswarm.engine._kernels.run_chunked`); only random streams (injected noise runs whole)."""
+    N, no, n, K = plan.N, plan.no, plan.n, plan.K
     coupling = plan.coupling
     x = np.empty((1, N - 1, no))
     y = np.empty((1, N - 1 if coupling else 0, no))
@@ -356,66 +361,30 @@ def _run_chunked(plan, streams, r_local, store, pool, threads, tick):
     part = np.zeros((1, plan.nchunks, plan.P))
     z0 = np.zeros((1, 1, 1, plan.qo))
     dW0 = np.zeros((1, 1, plan.q0e))
-    zi0 = np.empty((plan.bounds[0][1], plan.r0))
-    ref0 = plan.x0[plan.own].copy()
-    groups = [list(range(w * plan.nchunks // threads, (w + 1) * plan.nchunks // threads)) for w in range(threads)]
-    buffers = [np.empty((1, 1, CHUNK, plan.qo)) for _ in range(threads)]
+    G = min(threads, plan.nchunks)
+    groups = np.array([g * plan.nchunks // G for g in range(G + 1)], dtype=np.int64)
+    states = np.ascontiguousarray(np.stack(streams.own))
+    common = streams.common_state if streams.common_state is not None else np.zeros(4, dtype=np.uint64)
     grid, scalars = store.grid[r_local:r_local + 1], store.scalars[r_local:r_local + 1]
     status = store.status[r_local:r_local + 1]
-
-    def rows(c):
-        """Bulk rows of chunk ``c`` and how many of its draws belong to agent 0."""
-        lo, hi = plan.bounds[c]
-        return max(lo, 1) - 1, hi - 1, 1 if c == 0 else 0
-
-    def init_group(w):
-        for c in groups[w]:
-            lo, hi = plan.bounds[c]
-            r_lo, r_hi, skip = rows(c)
-            zi = zi0 if c == 0 else np.empty((hi - lo, plan.r0))
-            streams.init(c, zi)
-            kn.init_rows(zi[skip:], plan.init_mean, plan.init_F, ref0, coupling, x[0, r_lo:r_hi],
-                         y[0, r_lo:r_hi] if coupling else y[0], part[0, c])
-
-    def step_group(w, i, update, save):
-        buf = buffers[w]
-        for c in groups[w]:
-            lo, hi = plan.bounds[c]
-            r_lo, r_hi, skip = rows(c)
-            if update:
-                streams.own_noise(c, i, buf[0, :, :hi - lo])
-                if c == 0:
-                    z0[0, 0, 0] = buf[0, 0, 0]
-            kn.chunk_pass(x, y, r_lo, r_hi, buf, skip, plan.own, plan.mats, plan.dims, plan.Phi, plan.Phiy,
-                          min(i, K - 1), work, plan.pw, coupling, update, save, part, c, status)
-
-    def run_groups(fn, *args):
-        if pool is None:
-            for w in range(threads):
-                fn(w, *args)
-        else:
-            for f in [pool.submit(fn, w, *args) for w in range(threads)]:
-                f.result()
-
-    run_groups(init_group)
-    kn.init_replicate(zi0, plan.init_mean, plan.init_F, plan.x0, plan.own, coupling, st, part)
-
-    def replicate_level(phase, i0, i1):
-        kn.run_block(phase, i0, i1, K, dt, Nf, plan.own, plan.shr, plan.mats, plan.dims, plan.pw, plan.Phi, plan.Phiy,
-                     plan.gains, plan.H, plan.save_slot, coupling, plan.chunk_rows, z0, dW0, x, y, st, work, part, grid,
-                     scalars, status)
-
-    for i in range(K):
-        streams.common(i, dW0[0])
-        replicate_level(kn.BEGIN, i, i + 1)
-        run_groups(step_group, i, True, bool(plan.save_slot[i] >= 0))
-        replicate_level(kn.END, i, i + 1)
-        tick(1)
-        if status[0] >= 0:
-            return
-    kn.theta_shared(plan.mats, plan.dims, plan.shr, st, work)
-    run_groups(step_group, K, False, True)
-    replicate_level(kn.TERMINAL, K, K)
+    previous = numba.get_num_threads()
+    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+    try:
+        bufs = np.empty((G, CHUNK * max(plan.r0, 1)))
+        zi0 = np.zeros((1, plan.r0))
+        kn.init_chunked(N, groups, states, plan.r0, plan.init_mean, plan.init_F, plan.x0, plan.own, coupling,
+                               plan.chunk_rows, bufs, zi0, x, y, st, part)
+        bufs = np.empty((G, CHUNK * plan.qo))
+        for i0 in range(0, K, _STEPS_PER_CALL):
+            i1 = min(K, i0 + _STEPS_PER_CALL)
+            kn.run_chunked(i0, i1, K, plan.dt, float(N), plan.own, plan.shr, plan.mats, plan.dims, plan.pw,
+                                  plan.Phi, plan.Phiy, plan.gains, plan.H, plan.save_slot, coupling, plan.chunk_rows,
+                                  groups, states, common, bufs, z0, dW0, x, y, st, work, part, grid, scalars, status)
+            tick(i1 - i0)
+            if status[0] >= 0:
+                return
+    finally:
+        numba.set_num_threads(previous)
     if store.final is not None:
         _final_states(plan, st[:, :n], x, store.final[r_local:r_local + 1])
         if store.final_twin is not None:
@@ -519,11 +488,11 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
         for s_lo in range(0, R, block):
             s_hi = min(R, s_lo + block)
             store = _Store(plan, s_hi - s_lo, return_final_states)
-            if plan.nchunks == 1 or s_hi - s_lo >= 4 * threads:
+            if plan.nchunks == 1 or s_hi - s_lo >= 4 * threads or injected:
                 _run_replicates(plan, streams_of, s_lo, s_hi, store, pool, threads, tick)
             else:
                 for r in range(s_lo, s_hi):
-                    _run_chunked(plan, streams_of(r), r - s_lo, store, pool, threads, tick)
+                    _run_chunked(plan, streams_of(r), r - s_lo, store, threads, tick)
                     if store.status[r - s_lo] >= 0:
                         break
             _check_status(plan, store, s_lo + offset)
