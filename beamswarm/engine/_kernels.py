@@ -469,8 +469,10 @@ def _pass_generic(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy,
             zz = zlo + kk - lo
             for a in range(no):
                 w = 0.0
-                for j in range(qo):
-                    w += mats[MAT_DO, a, j] * z[r, zk, zz, j]
+                if qo > 0:
+                    w = mats[MAT_DO, a, 0] * z[r, zk, zz, 0]
+                    for j in range(1, qo):
+                        w += mats[MAT_DO, a, j] * z[r, zk, zz, j]
                 v = work[r, oc + a] + w
                 for b in range(no):
                     v += Phi[i, a, b] * x[r, kk, b]
@@ -537,8 +539,8 @@ def _pass_2(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, wo
                 w1 = 0.0
                 if qo >= 1:
                     g = zr[zz, 0]
-                    w0 += d00 * g
-                    w1 += d10 * g
+                    w0 = d00 * g
+                    w1 = d10 * g
                 if qo == 2:
                     h = zr[zz, 1]
                     w0 += d01 * h
@@ -582,11 +584,9 @@ def _pass_2(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, wo
                 zz = kk
                 g = zr[zz, 0]
                 h = zr[zz, 1]
-                w0 = 0.0
-                w0 += d00 * g
+                w0 = d00 * g
                 w0 += d01 * h
-                w1 = 0.0
-                w1 += d10 * g
+                w1 = d10 * g
                 w1 += d11 * h
                 a0 = xr[kk, 0]
                 a1 = xr[kk, 1]
@@ -612,8 +612,8 @@ def _pass_2(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, wo
                 w1 = 0.0
                 if qo == 1:
                     g = zr[zz, 0]
-                    w0 += d00 * g
-                    w1 += d10 * g
+                    w0 = d00 * g
+                    w1 = d10 * g
                 a0 = xr[kk, 0]
                 a1 = xr[kk, 1]
                 v0 = c0 + w0
@@ -678,7 +678,7 @@ def _pass_1(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, wo
             for kk in range(hi - lo):
                 w0 = 0.0
                 if qo == 1:
-                    w0 += d00 * zr[kk, 0]
+                    w0 = d00 * zr[kk, 0]
                 v0 = c0 + w0
                 v0 += p00 * xr[kk, 0]
                 xr[kk, 0] = v0
@@ -693,8 +693,7 @@ def _pass_1(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, wo
                 t00 += e0 * e0
         elif qo == 1:
             for kk in range(hi - lo):
-                w0 = 0.0
-                w0 += d00 * zr[kk, 0]
+                w0 = d00 * zr[kk, 0]
                 v0 = c0 + w0
                 v0 += p00 * xr[kk, 0]
                 xr[kk, 0] = v0
