@@ -1095,14 +1095,6 @@ def terminal(n_agents, own, shr, mats, dims, gains, H, pw, slot, coupling, part,
 
 
 @njit(cache=True, nogil=True)
-def theta_shared(mats, dims, shr, st, work):
-    """Shared part of theta from ``st`` into ``work`` (before the statistics pass at T)."""
-    n = dims[DIM_N]
-    no = n - shr.shape[0]
-    _theta_shared(mats, shr, dims[DIM_P], st, work, 4 * no + n, 0, st.shape[0], np.full(st.shape[0], -1))
-
-
-@njit(cache=True, nogil=True)
 def init_block(zi, mean_o, F, x0, own, coupling, chunk_rows, x, y, st, part):
     """Initial states of a batch of replicates (leading axis: replicate) from the draws of all
     their agents, ``zi[r, k]`` for agent ``k``; chunk ``c``'s bulk rows are
@@ -1119,27 +1111,20 @@ def init_block(zi, mean_o, F, x0, own, coupling, chunk_rows, x, y, st, part):
         init_replicate(zi[r], mean_o, F, x0, own, coupling, st[r:r + 1], part[r:r + 1])
 
 
-#: Phases of :func:`run_block` (bit flags).
-BEGIN, PASS, END, TERMINAL = 1, 2, 4, 8
-ALL = BEGIN | PASS | END | TERMINAL
-
-
 @njit(cache=True, nogil=True)
-def run_block(phase, i0, i1, n_steps, dt, n_agents, own, shr, mats, dims, pw, Phi, Phiy, gains, H, save_slot, coupling,
+def run_block(i0, i1, n_steps, dt, n_agents, own, shr, mats, dims, pw, Phi, Phiy, gains, H, save_slot, coupling,
               chunk_rows, z, dW0, x, y, st, work, part, grid, scalars, status):
     """Steps ``i0 .. i1-1`` of a batch of replicates, in lockstep (and the terminal step if
-    ``i1 == n_steps`` and ``phase`` has ``TERMINAL``).
+    ``i1 == n_steps``).
 
-    With ``phase = ALL`` every step runs the replicate-level first half, the pass over the bulk
-    ``x[r]`` chunk by chunk (bulk rows ``chunk_rows[c] .. chunk_rows[c+1]-1``, each chunk's sums
-    in its own row of ``part``) and the second half. The chunked driver calls the halves alone
-    (``BEGIN``, ``END``, ``TERMINAL``) around its own, parallel, chunk passes: the same
-    arithmetic, so both drivers give bitwise identical results.
+    Every step runs the replicate-level first half, the pass over the bulk ``x[r]`` chunk by
+    chunk (bulk rows ``chunk_rows[c] .. chunk_rows[c+1]-1``, each chunk's sums in its own row of
+    ``part``) and the second half; :func:`run_chunked` does the same with the chunks in
+    parallel, so both drivers give bitwise identical results.
 
-    ``z[r, i - i0]`` holds the own-noise draws of the N agents at step ``i`` (agent 0 first; the
-    chunked driver passes agent 0's draws only), ``dW0[r, i - i0]`` the common-noise draw.
-    ``status[r]`` is set to the index of the first state that overflowed (and the replicate
-    stops), -1 otherwise.
+    ``z[r, i - i0]`` holds the own-noise draws of the N agents at step ``i`` (agent 0 first),
+    ``dW0[r, i - i0]`` the common-noise draw. ``status[r]`` is set to the index of the first
+    state that overflowed (and the replicate stops), -1 otherwise.
     """
     n, m, p, qo = dims[DIM_N], dims[DIM_M], dims[DIM_P], dims[DIM_QO]
     no = own.shape[0]
@@ -1147,24 +1132,20 @@ def run_block(phase, i0, i1, n_steps, dt, n_agents, own, shr, mats, dims, pw, Ph
     vec = np.zeros((R, N_VEC * max(max(n, m), max(p, 1))))
     for i in range(i0, i1):
         kk = i - i0
-        if phase & BEGIN:
-            _begin(i, kk, 0, R, dt, n_agents, own, shr, mats, dims, pw, gains, H, dW0, save_slot, coupling, st, work,
-                   grid, status, vec)
-        if phase & PASS:
-            for c in range(chunk_rows.shape[0] - 1):
-                lo = chunk_rows[c]
-                _pass(x, y, 0, R, lo, chunk_rows[c + 1], z, kk, lo + 1, own, mats, qo, p, Phi, Phiy, i, work, pw,
-                      coupling, True, save_slot[i] >= 0, part, c, status)
-        if phase & END:
-            _end(i, kk, 0, R, dt, n_agents, own, mats, dims, gains, z, kk, dW0, save_slot, coupling, part, st, work,
-                 grid, status, vec)
-    if phase & TERMINAL and i1 == n_steps:
-        if phase & PASS:
-            _theta_shared(mats, shr, p, st, work, 4 * no + n, 0, R, status)
-            for c in range(chunk_rows.shape[0] - 1):
-                lo = chunk_rows[c]
-                chunk_pass(x, y, lo, chunk_rows[c + 1], z, lo + 1, own, mats, dims, Phi, Phiy, 0, work, pw, coupling,
-                           False, True, part, c, status)
+        _begin(i, kk, 0, R, dt, n_agents, own, shr, mats, dims, pw, gains, H, dW0, save_slot, coupling, st, work,
+               grid, status, vec)
+        for c in range(chunk_rows.shape[0] - 1):
+            lo = chunk_rows[c]
+            _pass(x, y, 0, R, lo, chunk_rows[c + 1], z, kk, lo + 1, own, mats, qo, p, Phi, Phiy, i, work, pw,
+                  coupling, True, save_slot[i] >= 0, part, c, status)
+        _end(i, kk, 0, R, dt, n_agents, own, mats, dims, gains, z, kk, dW0, save_slot, coupling, part, st, work,
+             grid, status, vec)
+    if i1 == n_steps:
+        _theta_shared(mats, shr, p, st, work, 4 * no + n, 0, R, status)
+        for c in range(chunk_rows.shape[0] - 1):
+            lo = chunk_rows[c]
+            chunk_pass(x, y, lo, chunk_rows[c + 1], z, lo + 1, own, mats, dims, Phi, Phiy, 0, work, pw, coupling,
+                       False, True, part, c, status)
         terminal(n_agents, own, shr, mats, dims, gains, H, pw, save_slot[n_steps], coupling, part, st, work, grid,
                  scalars, status, vec)
 

@@ -334,7 +334,7 @@ def _run_batch(plan, streams_of, lo, hi, store, s_lo, tick):
                     for c, (ca, cb) in enumerate(plan.bounds):
                         stream.own_noise(c, i0 + k, z[j, k:k + 1, ca:cb])
             stream.common(i0, dW0[j, :i1 - i0])
-        kn.run_block(kn.ALL, i0, i1, K, plan.dt, float(N), plan.own, plan.shr, plan.mats, plan.dims, plan.pw, plan.Phi,
+        kn.run_block(i0, i1, K, plan.dt, float(N), plan.own, plan.shr, plan.mats, plan.dims, plan.pw, plan.Phi,
                      plan.Phiy, plan.gains, plan.H, plan.save_slot, plan.coupling, plan.chunk_rows, z, dW0, x, y, st,
                      work, part, store.grid[a:b], store.scalars[a:b], store.status[a:b])
         tick(Rb * (i1 - i0))
