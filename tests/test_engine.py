@@ -316,6 +316,16 @@ def test_bitwise_identical_for_one_and_two_threads(n_agents):
     assert_bitwise(one, two, context=f"between threads=1 and threads=2, N={n_agents}")
 
 
+def test_chunk_groups_do_not_change_the_numbers():
+    """Three chunks (the last one short) shared out as one, two or three groups of the compiled
+    chunk-parallel driver (threads 1, 2, 3; numba may run fewer threads than groups)."""
+    model = paper(True, Sigma0=np.diag([0.5, 0.0]))
+    kw = dict(n_agents=2 * CHUNK + 5, replicates=1, steps=3, rng=SEED, coupling=True, save_every=2)
+    runs = [simulate(model, "mfg", threads=t, **kw) for t in (1, 2, 3)]
+    for other in runs[1:]:
+        assert_bitwise(runs[0], other, context=f"between 1 and {other.threads} threads, three chunks")
+
+
 def test_both_drivers_agree_bitwise():
     """Two chunks: 8 replicates run whole per thread, 2 replicates run chunk-parallel; the common
     replicates are bitwise equal (same per-chunk sums, combined in chunk order)."""
