@@ -36,6 +36,24 @@ def test_raw_stream_is_numpys_sfc64(seed, key):
     assert np.array_equal(state, bitgen.state["state"]["state"]), f"seed {seed}, key {key}"
 
 
+def test_compiled_seed_sequence_is_numpys():
+    """The engine's streams: numpy's SeedSequence hashing redone in numba, bit for bit, over
+    seeds of one to four 32-bit words (0, 2**32 - 1, 2**32, 128-bit OS entropy) and spawn keys
+    of one to three entries, some beyond 32 bits."""
+    from beamswarm.engine._rng import common_stream, common_streams, own_stream, own_streams
+
+    g = np.random.default_rng(SEED)
+    seeds = [0, 1, 2 ** 32 - 1, 2 ** 32, 2 ** 64 - 1, 2 ** 127 + 5, np.random.SeedSequence().entropy]
+    seeds += [int(v) for v in g.integers(0, 2 ** 63, 40)]
+    for seed in seeds:
+        r, c = int(g.integers(0, 2 ** 40)) if seed % 2 else int(g.integers(0, 5000)), int(g.integers(0, 70))
+        assert np.array_equal(own_stream(seed, r, c), sfc64_state(np.random.SeedSequence(seed, spawn_key=(r, 1, c))))
+        assert np.array_equal(common_stream(seed, r), sfc64_state(np.random.SeedSequence(seed, spawn_key=(r, 0))))
+    block = own_streams(SEED, 9, 3, 2)
+    assert all(np.array_equal(block[j, c], own_stream(SEED, 9 + j, c)) for j in range(3) for c in range(2))
+    assert np.array_equal(common_streams(SEED, 9, 2)[1], common_stream(SEED, 10))
+
+
 def test_fills_continue_the_stream():
     one, two = np.empty(10_001), np.empty(10_001)
     fill_standard_normal(sfc64_state(np.random.SeedSequence(SEED)), one)

@@ -178,6 +178,96 @@ def fill_standard_normal(state: np.ndarray, out: np.ndarray) -> None:
     _fill(state, out.reshape(-1), _KI, _WI, _FI)
 
 
+# numpy's SeedSequence (pool of four 32-bit words; numpy/random/bit_generator.pyx), in uint64
+# arithmetic masked to 32 bits
+_M32 = np.uint64(0xFFFFFFFF)
+_SS_INIT_A = np.uint64(0x43B0D7E5)
+_SS_MULT_A = np.uint64(0x931E8875)
+_SS_INIT_B = np.uint64(0x8B51F9DD)
+_SS_MULT_B = np.uint64(0x58F38DED)
+_SS_MIX_L = np.uint64(0xCA01F9DD)
+_SS_MIX_R = np.uint64(0x4973F715)
+_U16 = np.uint64(16)
+_U32 = np.uint64(32)
+_POOL = 4
+
+
+@numba.njit(cache=True, nogil=True)
+def _words(value, out, at):
+    """The 32-bit words of the non-negative ``value``, least significant first (``0`` is one
+    word), written to ``out[at:]``; returns the new end."""
+    v = np.uint64(value)
+    out[at] = v & _M32
+    at += 1
+    v = v >> _U32
+    while v > 0:
+        out[at] = v & _M32
+        at += 1
+        v = v >> _U32
+    return at
+
+
+@numba.njit(cache=True, nogil=True)
+def seeded_states(seed_words, keys, out):
+    """``out[k]`` = the SFC64 state of ``SFC64(SeedSequence(seed, spawn_key=keys[k]))``.
+
+    ``seed_words``: the 32-bit words of the seed, least significant first (``[0]`` for 0), as
+    ``uint64``; ``keys`` ``(K, L)`` non-negative spawn keys. numpy's SeedSequence, bit for bit
+    (tests): the seed's words (padded with zeros to the pool size when there is a spawn key)
+    followed by the words of each key entry are hashed
+    into a pool of four words, which ``generate_state(3, uint64)`` expands; then the state is
+    warmed up as :func:`sfc64_state` does. About 100 times faster than building the
+    SeedSequence in Python, which matters for many small replicates.
+    """
+    ent = np.zeros(_POOL + seed_words.shape[0] + 2 * keys.shape[1], dtype=np.uint64)
+    pool = np.zeros(_POOL, dtype=np.uint64)
+    for k in range(keys.shape[0]):
+        end = seed_words.shape[0]
+        for j in range(end):
+            ent[j] = seed_words[j]
+        if end < _POOL:
+            for j in range(end, _POOL):
+                ent[j] = 0
+            end = _POOL
+        for j in range(keys.shape[1]):
+            end = _words(keys[k, j], ent, end)
+        h = _SS_INIT_A
+        for i in range(_POOL):
+            v = ent[i] if i < end else np.uint64(0)
+            v = (v ^ h) & _M32
+            h = (h * _SS_MULT_A) & _M32
+            v = (v * h) & _M32
+            pool[i] = v ^ (v >> _U16)
+        for i_src in range(_POOL):
+            for i_dst in range(_POOL):
+                if i_src != i_dst:
+                    v = (pool[i_src] ^ h) & _M32
+                    h = (h * _SS_MULT_A) & _M32
+                    v = (v * h) & _M32
+                    v = v ^ (v >> _U16)
+                    r = (_SS_MIX_L * pool[i_dst] - _SS_MIX_R * v) & _M32
+                    pool[i_dst] = r ^ (r >> _U16)
+        for i_src in range(_POOL, end):
+            for i_dst in range(_POOL):
+                v = (ent[i_src] ^ h) & _M32
+                h = (h * _SS_MULT_A) & _M32
+                v = (v * h) & _M32
+                v = v ^ (v >> _U16)
+                r = (_SS_MIX_L * pool[i_dst] - _SS_MIX_R * v) & _M32
+                pool[i_dst] = r ^ (r >> _U16)
+        hb = _SS_INIT_B
+        for w in range(3):
+            lo_hi = np.zeros(2, dtype=np.uint64)
+            for half in range(2):
+                v = (pool[(2 * w + half) % _POOL] ^ hb) & _M32
+                hb = (hb * _SS_MULT_B) & _M32
+                v = (v * hb) & _M32
+                lo_hi[half] = v ^ (v >> _U16)
+            out[k, w] = lo_hi[0] | (lo_hi[1] << _U32)
+        out[k, 3] = _U1
+        _advance(out[k], _WARMUP)
+
+
 def sfc64_state(seed_seq: np.random.SeedSequence) -> np.ndarray:
     """The SFC64 state (``uint64[4]``) numpy's ``SFC64(seed_seq)`` has after seeding."""
     state = np.empty(4, dtype=np.uint64)

@@ -17,7 +17,8 @@ step by step the ``(agents, q)`` own-noise normals of the chunk; the common stre
 normals per step. Drawing several steps at once therefore gives the same numbers as drawing
 them one step at a time. A stream is the ``uint64[4]`` state of an SFC64 bit generator, seeded
 exactly as :class:`numpy.random.SFC64` seeds itself from the same SeedSequence (the raw 64-bit
-outputs are numpy's, bit for bit), and filled with normals by the numba ziggurat of
+outputs are numpy's, bit for bit; the SeedSequence hashing is redone in numba,
+:func:`beamswarm.engine._normal.seeded_states`, bitwise numpy's and about 100 times faster), and filled with normals by the numba ziggurat of
 :mod:`beamswarm.engine._normal` (``fill_standard_normal``, ``nogil``, about 3 ns a normal
 against numpy's 11.7 ns on the benchmark machine); its normals match numpy's to ``4e-14``
 relative, not bitwise.
@@ -30,7 +31,7 @@ import numbers
 import numpy as np
 
 from ..errors import SimulationError
-from ._normal import sfc64_state
+from ._normal import seeded_states, sfc64_state
 
 #: Number of agents per random stream and per unit of parallel work.
 CHUNK = 2 ** 14
@@ -56,11 +57,34 @@ def resolve_seed(rng) -> int:
     raise SimulationError(f"rng: expected None, a non-negative int or a numpy Generator, got {rng!r}")
 
 
+def _states(seed: int, keys) -> np.ndarray:
+    """SFC64 states ``(len(keys), 4)`` of ``SeedSequence(seed, spawn_key=key)`` for each key."""
+    words = [seed & 0xFFFFFFFF]
+    rest = seed >> 32
+    while rest:
+        words.append(rest & 0xFFFFFFFF)
+        rest >>= 32
+    out = np.empty((len(keys), 4), dtype=np.uint64)
+    seeded_states(np.array(words, dtype=np.uint64), np.asarray(keys, dtype=np.uint64).reshape(len(keys), -1), out)
+    return out
+
+
 def common_stream(seed: int, replicate: int) -> np.ndarray:
     """SFC64 state (``uint64[4]``) of replicate ``replicate``'s common noise."""
-    return sfc64_state(np.random.SeedSequence(seed, spawn_key=(replicate, 0)))
+    return _states(seed, [(replicate, 0)])[0]
+
+
+def common_streams(seed: int, first: int, count: int) -> np.ndarray:
+    """``(count, 4)``: :func:`common_stream` of the replicates ``first .. first + count - 1``."""
+    return _states(seed, [(r, 0) for r in range(first, first + count)])
+
+
+def own_streams(seed: int, first: int, count: int, chunks: int) -> np.ndarray:
+    """``(count, chunks, 4)``: :func:`own_stream` of every chunk of the replicates ``first .. first + count - 1``."""
+    keys = [(r, 1, c) for r in range(first, first + count) for c in range(chunks)]
+    return _states(seed, keys).reshape(count, chunks, 4)
 
 
 def own_stream(seed: int, replicate: int, chunk: int) -> np.ndarray:
     """SFC64 state (``uint64[4]``) of the initial states and own noise of one agent chunk of one replicate."""
-    return sfc64_state(np.random.SeedSequence(seed, spawn_key=(replicate, 1, chunk)))
+    return _states(seed, [(replicate, 1, chunk)])[0]

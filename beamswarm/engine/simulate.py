@@ -55,7 +55,7 @@ from ..errors import ModelError, SimulationError
 from ..policy import AffinePolicy, resolve_policy
 from . import _kernels as kn
 from ._normal import fill_standard_normal
-from ._rng import CHUNK, common_stream, own_stream, resolve_seed
+from ._rng import CHUNK, common_streams, own_streams, resolve_seed
 from .result import SimulationResult, grid_sums
 
 #: Steps when neither the caller nor a scenario gives any.
@@ -208,11 +208,19 @@ class _Plan:
 
 # --------------------------------------------------------------------------- noise sources
 class _RandomStreams:
-    """The random streams of one replicate (see :mod:`beamswarm.engine._rng`)."""
+    """The random streams of one replicate (see :mod:`beamswarm.engine._rng`): ``own`` the
+    chunks' SFC64 states ``(chunks, 4)``, ``common_state`` the common noise's (or None)."""
 
-    def __init__(self, plan, seed, r_global):
-        self.own = [own_stream(seed, r_global, c) for c in range(plan.nchunks)]
-        self.common_state = common_stream(seed, r_global) if plan.q0e else None
+    def __init__(self, own, common_state):
+        self.own = own
+        self.common_state = common_state
+
+    @classmethod
+    def block(cls, plan, seed, first, count):
+        """The streams of the replicates ``first .. first + count - 1`` (global indices), seeded together."""
+        own = own_streams(seed, first, count, plan.nchunks)
+        common = common_streams(seed, first, count) if plan.q0e else [None] * count
+        return [cls(own[j], common[j]) for j in range(count)]
 
     def init(self, c, out):
         fill_standard_normal(self.own[c], out)
@@ -314,7 +322,7 @@ def _run_batch(plan, streams_of, lo, hi, store, s_lo, tick):
     st = np.zeros((Rb, plan.state_width))
     work = np.zeros((Rb, plan.work_width))
     part = np.zeros((Rb, plan.nchunks, plan.P))
-    streams = [streams_of(lo + j) for j in range(Rb)]
+    streams = streams_of(lo, hi)
     zi = np.empty((Rb, N, plan.r0))
     for j, stream in enumerate(streams):
         for c, (a, b) in enumerate(plan.bounds):
@@ -363,7 +371,7 @@ def _run_chunked(plan, streams, r_local, store, threads, tick):
     dW0 = np.zeros((1, 1, plan.q0e))
     G = min(threads, plan.nchunks)
     groups = np.array([g * plan.nchunks // G for g in range(G + 1)], dtype=np.int64)
-    states = np.ascontiguousarray(np.stack(streams.own))
+    states = np.ascontiguousarray(streams.own)
     common = streams.common_state if streams.common_state is not None else np.zeros(4, dtype=np.uint64)
     grid, scalars = store.grid[r_local:r_local + 1], store.scalars[r_local:r_local + 1]
     status = store.status[r_local:r_local + 1]
@@ -467,10 +475,11 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
     plan = _Plan(model, policy, deviator, N, K, every, coupling, injected)
     t_start = time.perf_counter()
 
-    def streams_of(r_local):
+    def streams_of(lo, hi):
+        """The streams of the local replicates ``lo .. hi-1``."""
         if injected:
-            return _InjectedStreams(plan, noise, r_local)
-        return _RandomStreams(plan, seed, offset + r_local)
+            return [_InjectedStreams(plan, noise, r) for r in range(lo, hi)]
+        return _RandomStreams.block(plan, seed, offset + lo, hi - lo)
 
     S = plan.S_
     keep_paths = R * S * (plan.n + 3) <= _PATH_LIMIT
@@ -492,7 +501,7 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
                 _run_replicates(plan, streams_of, s_lo, s_hi, store, pool, threads, tick)
             else:
                 for r in range(s_lo, s_hi):
-                    _run_chunked(plan, streams_of(r), r - s_lo, store, threads, tick)
+                    _run_chunked(plan, streams_of(r, r + 1)[0], r - s_lo, store, threads, tick)
                     if store.status[r - s_lo] >= 0:
                         break
             _check_status(plan, store, s_lo + offset)
