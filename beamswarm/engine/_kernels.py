@@ -343,16 +343,16 @@ def exp_nonpositive(buf, m):
 
 
 @njit(**_JIT)
-def _power_chaos(x, y, r, lo, hi, own, mats, p, work, wr, oth, pw, coupling):
+def _power_chaos(x, y, r, lo, hi, own, mats, p, work, wr, oth, pw, coupling, buf):
     """``(sum exp(-pw |theta|^2), sum |x - y|^2)`` over the rows ``lo..hi-1`` of ``x[r]``.
 
     ``theta = theta_c + C_o x`` (``theta_c = work[wr, oth:]``, the shared states' part). The
     exponentials are taken a block of :data:`_BLOCK` agents at a time and summed in four
     interleaved partial sums (agent ``lo + j`` into sum ``j mod 4``, the last partial block
     into the first), added as ``(s0 + s1) + (s2 + s3)``: a fixed order for a given chunk.
+    ``buf``: scratch of :data:`_BLOCK` values.
     """
     no = x.shape[2]
-    buf = np.empty(_BLOCK)
     l0 = l1 = l2 = l3 = 0.0
     chaos = 0.0
     for b0 in range(lo, hi, _BLOCK):
@@ -445,6 +445,7 @@ def _pass_generic(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy,
         part, pc, status):
     """Any sizes; see :func:`chunk_pass` (rows ``lo..hi-1`` of ``x[r]``, noise rows from
     ``z[r, zk, zlo]`` on, coefficients from ``work[r]``, sums into ``part[r, pc]``)."""
+    buf = np.empty(_BLOCK if save else 0)
     for r in range(r0, r1):
         if status[r] >= 0:
             continue
@@ -458,7 +459,7 @@ def _pass_generic(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy,
         for j in range(part.shape[2]):
             part[r, pc, j] = 0.0
         if save:
-            power, chaos = _power_chaos(x, y, r, lo, hi, own, mats, p, work, r, oth, pw, coupling)
+            power, chaos = _power_chaos(x, y, r, lo, hi, own, mats, p, work, r, oth, pw, coupling, buf)
             part[r, pc, opw] = power
             part[r, pc, opw + 1] = chaos
         if not update:
@@ -506,6 +507,7 @@ def _pass_2(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, wo
     Same arithmetic, in the same order, as the generic pass; the coefficients live in registers
     (``S2`` is symmetric: its off-diagonal sum is formed once, bitwise the generic pass's two).
     """
+    buf = np.empty(_BLOCK if save else 0)
     for r in range(r0, r1):
         if status[r] >= 0:
             continue
@@ -514,7 +516,7 @@ def _pass_2(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, wo
         for j in range(part.shape[2]):
             part[r, pc, j] = 0.0
         if save:
-            power, chaos = _power_chaos(x, y, r, lo, hi, own, mats, p, work, r, oth, pw, coupling)
+            power, chaos = _power_chaos(x, y, r, lo, hi, own, mats, p, work, r, oth, pw, coupling, buf)
             part[r, pc, 12] = power
             part[r, pc, 13] = chaos
         if not update:
@@ -650,6 +652,7 @@ def _pass_2(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, wo
 def _pass_1(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, work, pw, coupling, update, save,
         part, pc, status):
     """The generic pass unrolled for one own component and at most one noise column."""
+    buf = np.empty(_BLOCK if save else 0)
     for r in range(r0, r1):
         if status[r] >= 0:
             continue
@@ -658,7 +661,7 @@ def _pass_1(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, wo
         for j in range(part.shape[2]):
             part[r, pc, j] = 0.0
         if save:
-            power, chaos = _power_chaos(x, y, r, lo, hi, own, mats, p, work, r, oth, pw, coupling)
+            power, chaos = _power_chaos(x, y, r, lo, hi, own, mats, p, work, r, oth, pw, coupling, buf)
             part[r, pc, 4] = power
             part[r, pc, 5] = chaos
         if not update:
