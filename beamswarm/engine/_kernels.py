@@ -536,15 +536,14 @@ def _pass_2(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, wo
             u0, u1 = work[r, orefy], work[r, orefy + 1]
             yr = y[r, lo:hi]
             for kk in range(hi - lo):
-                zz = kk
                 w0 = 0.0
                 w1 = 0.0
                 if qo >= 1:
-                    g = zr[zz, 0]
+                    g = zr[kk, 0]
                     w0 = d00 * g
                     w1 = d10 * g
                 if qo == 2:
-                    h = zr[zz, 1]
+                    h = zr[kk, 1]
                     w0 += d01 * h
                     w1 += d11 * h
                 a0 = xr[kk, 0]
@@ -581,41 +580,18 @@ def _pass_2(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, wo
                 t01 += e0 * e1
                 t1 += e1
                 t11 += e1 * e1
-        elif qo == 2:
-            for kk in range(hi - lo):
-                zz = kk
-                g = zr[zz, 0]
-                h = zr[zz, 1]
-                w0 = d00 * g
-                w0 += d01 * h
-                w1 = d10 * g
-                w1 += d11 * h
-                a0 = xr[kk, 0]
-                a1 = xr[kk, 1]
-                v0 = c0 + w0
-                v0 += p00 * a0
-                v0 += p01 * a1
-                v1 = c1 + w1
-                v1 += p10 * a0
-                v1 += p11 * a1
-                xr[kk, 0] = v0
-                xr[kk, 1] = v1
-                e0 = v0 - sh0
-                e1 = v1 - sh1
-                s0 += e0
-                s00 += e0 * e0
-                s01 += e0 * e1
-                s1 += e1
-                s11 += e1 * e1
         else:
             for kk in range(hi - lo):
-                zz = kk
                 w0 = 0.0
                 w1 = 0.0
-                if qo == 1:
-                    g = zr[zz, 0]
+                if qo >= 1:
+                    g = zr[kk, 0]
                     w0 = d00 * g
                     w1 = d10 * g
+                if qo == 2:
+                    h = zr[kk, 1]
+                    w0 += d01 * h
+                    w1 += d11 * h
                 a0 = xr[kk, 0]
                 a1 = xr[kk, 1]
                 v0 = c0 + w0
@@ -694,18 +670,12 @@ def _pass_1(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, wo
                 e0 = v0 - u0
                 t0 += e0
                 t00 += e0 * e0
-        elif qo == 1:
-            for kk in range(hi - lo):
-                w0 = d00 * zr[kk, 0]
-                v0 = c0 + w0
-                v0 += p00 * xr[kk, 0]
-                xr[kk, 0] = v0
-                e0 = v0 - sh0
-                s0 += e0
-                s00 += e0 * e0
         else:
             for kk in range(hi - lo):
-                v0 = c0 + 0.0
+                w0 = 0.0
+                if qo == 1:
+                    w0 = d00 * zr[kk, 0]
+                v0 = c0 + w0
                 v0 += p00 * xr[kk, 0]
                 xr[kk, 0] = v0
                 e0 = v0 - sh0
