@@ -530,39 +530,39 @@ def _pass_2(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, wo
         zr = z[r, zk, zlo:zlo + hi - lo]
         s0 = s1 = s00 = s01 = s11 = 0.0
         t0 = t1 = t00 = t01 = t11 = 0.0
-        if coupling:
-            q00, q01, q10, q11 = Phiy[i, 0, 0], Phiy[i, 0, 1], Phiy[i, 1, 0], Phiy[i, 1, 1]
-            e0_, e1_ = work[r, ocy], work[r, ocy + 1]
-            u0, u1 = work[r, orefy], work[r, orefy + 1]
-            yr = y[r, lo:hi]
-            for kk in range(hi - lo):
-                w0 = 0.0
-                w1 = 0.0
-                if qo >= 1:
-                    g = zr[kk, 0]
-                    w0 = d00 * g
-                    w1 = d10 * g
-                if qo == 2:
-                    h = zr[kk, 1]
-                    w0 += d01 * h
-                    w1 += d11 * h
-                a0 = xr[kk, 0]
-                a1 = xr[kk, 1]
-                v0 = c0 + w0
-                v0 += p00 * a0
-                v0 += p01 * a1
-                v1 = c1 + w1
-                v1 += p10 * a0
-                v1 += p11 * a1
-                xr[kk, 0] = v0
-                xr[kk, 1] = v1
-                e0 = v0 - sh0
-                e1 = v1 - sh1
-                s0 += e0
-                s00 += e0 * e0
-                s01 += e0 * e1
-                s1 += e1
-                s11 += e1 * e1
+        q00, q01, q10, q11 = Phiy[i, 0, 0], Phiy[i, 0, 1], Phiy[i, 1, 0], Phiy[i, 1, 1]
+        e0_, e1_ = work[r, ocy], work[r, ocy + 1]
+        u0, u1 = work[r, orefy], work[r, orefy + 1]
+        yr = y[r, lo:hi]  # no rows without coupling
+        for kk in range(hi - lo):
+            w0 = 0.0
+            w1 = 0.0
+            if qo >= 1:
+                g = zr[kk, 0]
+                w0 = d00 * g
+                w1 = d10 * g
+            if qo == 2:
+                h = zr[kk, 1]
+                w0 += d01 * h
+                w1 += d11 * h
+            a0 = xr[kk, 0]
+            a1 = xr[kk, 1]
+            v0 = c0 + w0
+            v0 += p00 * a0
+            v0 += p01 * a1
+            v1 = c1 + w1
+            v1 += p10 * a0
+            v1 += p11 * a1
+            xr[kk, 0] = v0
+            xr[kk, 1] = v1
+            e0 = v0 - sh0
+            e1 = v1 - sh1
+            s0 += e0
+            s00 += e0 * e0
+            s01 += e0 * e1
+            s1 += e1
+            s11 += e1 * e1
+            if coupling:
                 b0 = yr[kk, 0]
                 b1 = yr[kk, 1]
                 v0 = e0_ + w0
@@ -580,35 +580,6 @@ def _pass_2(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, wo
                 t01 += e0 * e1
                 t1 += e1
                 t11 += e1 * e1
-        else:
-            for kk in range(hi - lo):
-                w0 = 0.0
-                w1 = 0.0
-                if qo >= 1:
-                    g = zr[kk, 0]
-                    w0 = d00 * g
-                    w1 = d10 * g
-                if qo == 2:
-                    h = zr[kk, 1]
-                    w0 += d01 * h
-                    w1 += d11 * h
-                a0 = xr[kk, 0]
-                a1 = xr[kk, 1]
-                v0 = c0 + w0
-                v0 += p00 * a0
-                v0 += p01 * a1
-                v1 = c1 + w1
-                v1 += p10 * a0
-                v1 += p11 * a1
-                xr[kk, 0] = v0
-                xr[kk, 1] = v1
-                e0 = v0 - sh0
-                e1 = v1 - sh1
-                s0 += e0
-                s00 += e0 * e0
-                s01 += e0 * e1
-                s1 += e1
-                s11 += e1 * e1
         part[r, pc, 0] = s0
         part[r, pc, 1] = s1
         part[r, pc, 2] = s00
@@ -649,38 +620,27 @@ def _pass_1(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, wo
         xr = x[r, lo:hi]
         zr = z[r, zk, zlo:zlo + hi - lo]
         s0 = s00 = t0 = t00 = 0.0
-        if coupling:
-            q00 = Phiy[i, 0, 0]
-            e0_ = work[r, ocy]
-            u0 = work[r, orefy]
-            yr = y[r, lo:hi]
-            for kk in range(hi - lo):
-                w0 = 0.0
-                if qo == 1:
-                    w0 = d00 * zr[kk, 0]
-                v0 = c0 + w0
-                v0 += p00 * xr[kk, 0]
-                xr[kk, 0] = v0
-                e0 = v0 - sh0
-                s0 += e0
-                s00 += e0 * e0
+        q00 = Phiy[i, 0, 0]
+        e0_ = work[r, ocy]
+        u0 = work[r, orefy]
+        yr = y[r, lo:hi]  # no rows without coupling
+        for kk in range(hi - lo):
+            w0 = 0.0
+            if qo == 1:
+                w0 = d00 * zr[kk, 0]
+            v0 = c0 + w0
+            v0 += p00 * xr[kk, 0]
+            xr[kk, 0] = v0
+            e0 = v0 - sh0
+            s0 += e0
+            s00 += e0 * e0
+            if coupling:
                 v0 = e0_ + w0
                 v0 += q00 * yr[kk, 0]
                 yr[kk, 0] = v0
                 e0 = v0 - u0
                 t0 += e0
                 t00 += e0 * e0
-        else:
-            for kk in range(hi - lo):
-                w0 = 0.0
-                if qo == 1:
-                    w0 = d00 * zr[kk, 0]
-                v0 = c0 + w0
-                v0 += p00 * xr[kk, 0]
-                xr[kk, 0] = v0
-                e0 = v0 - sh0
-                s0 += e0
-                s00 += e0 * e0
         part[r, pc, 0] = s0
         part[r, pc, 1] = s00
         part[r, pc, 2] = t0
