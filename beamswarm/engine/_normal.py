@@ -208,16 +208,31 @@ def _words(value, out, at):
 
 
 @numba.njit(cache=True, nogil=True)
+def _hashmix(value, h, mult):
+    """SeedSequence's hash of one word: ``(hashed value, next hash constant)``."""
+    v = (value ^ h) & _M32
+    h = (h * mult) & _M32
+    v = (v * h) & _M32
+    return v ^ (v >> _U16), h
+
+
+@numba.njit(cache=True, nogil=True)
+def _mix(x, y):
+    r = (_SS_MIX_L * x - _SS_MIX_R * y) & _M32
+    return r ^ (r >> _U16)
+
+
+@numba.njit(cache=True, nogil=True)
 def seeded_states(seed_words, keys, out):
     """``out[k]`` = the SFC64 state of ``SFC64(SeedSequence(seed, spawn_key=keys[k]))``.
 
     ``seed_words``: the 32-bit words of the seed, least significant first (``[0]`` for 0), as
     ``uint64``; ``keys`` ``(K, L)`` non-negative spawn keys. numpy's SeedSequence, bit for bit
-    (tests): the seed's words (padded with zeros to the pool size when there is a spawn key)
-    followed by the words of each key entry are hashed
-    into a pool of four words, which ``generate_state(3, uint64)`` expands; then the state is
-    warmed up as :func:`sfc64_state` does. About 100 times faster than building the
-    SeedSequence in Python, which matters for many small replicates.
+    (tests): the seed's words (padded with zeros to the pool size) followed by the words of each
+    key entry are hashed into a pool of four words, which ``generate_state(3, uint64)``
+    expands; then the state is warmed up as :func:`sfc64_state` does. About 0.2 us a stream
+    against 40 us for building the SeedSequence in Python, which matters for many small
+    replicates.
     """
     ent = np.zeros(_POOL + seed_words.shape[0] + 2 * keys.shape[1], dtype=np.uint64)
     pool = np.zeros(_POOL, dtype=np.uint64)
@@ -233,37 +248,22 @@ def seeded_states(seed_words, keys, out):
             end = _words(keys[k, j], ent, end)
         h = _SS_INIT_A
         for i in range(_POOL):
-            v = ent[i] if i < end else np.uint64(0)
-            v = (v ^ h) & _M32
-            h = (h * _SS_MULT_A) & _M32
-            v = (v * h) & _M32
-            pool[i] = v ^ (v >> _U16)
+            pool[i], h = _hashmix(ent[i], h, _SS_MULT_A)
         for i_src in range(_POOL):
             for i_dst in range(_POOL):
                 if i_src != i_dst:
-                    v = (pool[i_src] ^ h) & _M32
-                    h = (h * _SS_MULT_A) & _M32
-                    v = (v * h) & _M32
-                    v = v ^ (v >> _U16)
-                    r = (_SS_MIX_L * pool[i_dst] - _SS_MIX_R * v) & _M32
-                    pool[i_dst] = r ^ (r >> _U16)
+                    v, h = _hashmix(pool[i_src], h, _SS_MULT_A)
+                    pool[i_dst] = _mix(pool[i_dst], v)
         for i_src in range(_POOL, end):
             for i_dst in range(_POOL):
-                v = (ent[i_src] ^ h) & _M32
-                h = (h * _SS_MULT_A) & _M32
-                v = (v * h) & _M32
-                v = v ^ (v >> _U16)
-                r = (_SS_MIX_L * pool[i_dst] - _SS_MIX_R * v) & _M32
-                pool[i_dst] = r ^ (r >> _U16)
-        hb = _SS_INIT_B
+                v, h = _hashmix(ent[i_src], h, _SS_MULT_A)
+                pool[i_dst] = _mix(pool[i_dst], v)
+        # generate_state(3, uint64): six 32-bit words, paired little-endian
+        h = _SS_INIT_B
         for w in range(3):
-            lo_hi = np.zeros(2, dtype=np.uint64)
-            for half in range(2):
-                v = (pool[(2 * w + half) % _POOL] ^ hb) & _M32
-                hb = (hb * _SS_MULT_B) & _M32
-                v = (v * hb) & _M32
-                lo_hi[half] = v ^ (v >> _U16)
-            out[k, w] = lo_hi[0] | (lo_hi[1] << _U32)
+            lo, h = _hashmix(pool[(2 * w) % _POOL], h, _SS_MULT_B)
+            hi, h = _hashmix(pool[(2 * w + 1) % _POOL], h, _SS_MULT_B)
+            out[k, w] = lo | (hi << _U32)
         out[k, 3] = _U1
         _advance(out[k], _WARMUP)
 
