@@ -29,7 +29,8 @@ paper = paper_model
 
 
 PER_REPLICATE = ("cost", "cost_agent0", "mean_T", "mean_paths", "theta_sq_paths", "power_paths", "twin_cost",
-                 "twin_cost_agent0", "chaos_T_replicates", "chaos_paths", "final_states", "final_twin_states")
+                 "twin_cost_agent0", "chaos_T_replicates", "chaos_paths", "limit_paths", "final_states",
+                 "final_twin_states")
 AVERAGES = ("mean_avg", "mean_second", "theta_mean", "theta_sq_mean", "power_mean", "chaos")
 
 
@@ -154,6 +155,35 @@ def test_reproduces_reference_loop_with_injected_noise(case):
     again = simulate(model, policy, n_agents=N, replicates=R, steps=K, deviator=deviator, coupling=True,
                      save_every=1, noise=noise)
     assert np.array_equal(again.cost, res.cost)
+
+
+def test_limit_paths_are_the_mean_field_recursion_with_the_common_noise():
+    """With coupling the engine reports the limit mean m the twins see: m_{i+1} = m_i +
+    ((A + Gamma - B(K + L)) m_i - B k) dt + D0 dW0_i, here written out with the given dW0 (to
+    1e-12); without common noise it is the deterministic recursion of the sweep's gap code."""
+    from beamswarm.sweep import limit_mean_path
+
+    model = paper(True, Gamma=[[0.5, 0.2], [0.0, 0.3]], D0=[[0.3], [math.sqrt(0.5)]])
+    policy = build_policy(model, "mfg-feedback")
+    R, K, N = 3, 6, 4
+    g = np.random.default_rng(SEED)
+    dt = model.T / K
+    noise = {"dW": g.standard_normal((R, K, N, model.q)) * math.sqrt(dt),
+             "dW0": g.standard_normal((R, K, model.q0)) * math.sqrt(dt)}
+    res = simulate(model, policy, n_agents=N, replicates=R, steps=K, coupling=True, save_every=1, noise=noise)
+    Kg, Lg, kg = policy.sample(np.arange(K) * dt)
+    m = np.tile(model.x0, (R, 1))
+    want = [m]
+    for i in range(K):
+        F = model.A + model.Gamma - model.B @ (Kg[i] + Lg[i])
+        m = m + (m @ F.T - model.B @ kg[i]) * dt + noise["dW0"][:, i] @ model.D0.T
+        want.append(m)
+    np.testing.assert_allclose(res.limit_paths, np.stack(want, axis=1), rtol=1e-12, atol=1e-12)
+    plain = paper()
+    res = simulate(plain, "mfg", n_agents=N, replicates=2, steps=K, rng=SEED, coupling=True, save_every=1)
+    np.testing.assert_allclose(res.limit_paths, np.broadcast_to(limit_mean_path(plain, build_policy(plain, "mfg"), K),
+                                                                 res.limit_paths.shape), rtol=1e-12)
+    assert simulate(plain, "mfg", n_agents=N, replicates=2, steps=K, rng=SEED).limit_paths is None
 
 
 def test_unrolled_kernels_match_generic_kernel_bitwise():

@@ -52,10 +52,12 @@ def test_other_settings_refused(root, tmp_path):
         run_sweep(scen, agents=[1], replicates=4, steps=5, out=tmp_path / "x")
 
 
-@pytest.fixture(scope="module")
-def coupled_runs():
-    """Paper model, mfg policy, K = 50: per-replicate naive and variance-reduced gaps at N = 10, 100."""
-    model = scenario_model("paper")
+@pytest.fixture(scope="module", params=["paper", "shared_los"])
+def coupled_runs(request):
+    """mfg policy, K = 50: per-replicate naive and variance-reduced gaps at N = 10, 100, on the
+    paper model and on its shared-LoS variant (common noise: the control variate uses the
+    random limit mean m of every replicate, reported by the engine)."""
+    model = scenario_model(request.param)
     pol = build_policy(model, "mfg")
     K, R = 50, 800
     J_inf = exact_cost(model, pol, n_agents=math.inf, steps=K).J_population
@@ -63,7 +65,7 @@ def coupled_runs():
     for N, seed in ((10, 101), (100, 102)):
         res = simulate(model, pol, n_agents=N, replicates=R, steps=K, rng=seed, coupling=True, save_every=1)
         naive = res.cost - res.twin_cost
-        ell = gap_control_variate(model, pol, steps=K, mean_paths=res.mean_paths)
+        ell = gap_control_variate(model, pol, steps=K, mean_paths=res.mean_paths, limit_paths=res.limit_paths)
         exact = exact_cost(model, pol, n_agents=N, steps=K).J_population - J_inf
         out[N] = (naive, ell, exact, seed)
     return out

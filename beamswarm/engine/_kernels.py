@@ -52,8 +52,9 @@ replicates ``r0..r1-1`` itself, so that entering it costs once per step and batc
 ``work`` (replicates, 4no + n + p)
     between the two halves of a step: ``c, cy, ref', refy'`` (bulk update and next shifts),
     agent 0's leave-one-out mean and the shared part of theta;
-``grid`` (replicates, S, n+3)
-    save-grid rows ``[mean (n), mean |theta|^2, mean power, chaos]``;
+``grid`` (replicates, S, 2n+3)
+    save-grid rows ``[mean (n), mean |theta|^2, mean power, chaos, limit mean m (n)]`` (``m``
+    only with coupling);
 ``part`` (replicates, chunks, 2no + 2no^2 + 3)
     each chunk's partial sums ``[S1, S2, T1, T2, power, chaos, overflow]``, combined in chunk
     order so results do not depend on how chunks are spread over threads;
@@ -754,14 +755,15 @@ def _references(n_agents, own, shr, st, o_xa, o_ref, o_s1, work, o_xb, vec, r0, 
 
 @njit(**_JIT)
 def _save_moments(n_agents, own, shr, mats, n, p, pw, coupling, st, grid, slot, vec, r0, r1, status):
-    """Save-grid row at one time from the moments: mean, mean ``|theta|^2``, and agent 0's parts
-    of power and chaos (the bulk's parts come from the chunk pass).
+    """Save-grid row at one time from the moments: mean, mean ``|theta|^2``, agent 0's parts
+    of power and chaos (the bulk's parts come from the chunk pass) and, with coupling, the
+    limit mean ``m`` the twins see.
 
     ``theta = C x = C xr + (C E) e`` is affine in a bulk agent's shifted state, so the bulk
     sum of ``|theta|^2`` follows from the moments; ``V_XR`` holds ``xr``.
     """
     no = own.shape[0]
-    o_xa, o_ya, _omf, o_ref, o_s1, o_s2, _ory, _ot1, _ot2, _oacc = _st_offsets(n, no)
+    o_xa, o_ya, o_mf, o_ref, o_s1, o_s2, _ory, _ot1, _ot2, _oacc = _st_offsets(n, no)
     nb = n_agents - 1.0
     xr = V_XR * (vec.shape[1] // N_VEC)
     for r in range(r0, r1):
@@ -794,6 +796,7 @@ def _save_moments(n_agents, own, shr, mats, n, p, pw, coupling, st, grid, slot, 
             for a in range(n):
                 d = st[r, o_xa + a] - st[r, o_ya + a]
                 chaos0 += d * d
+                grid[r, slot, n + 3 + a] = st[r, o_mf + a]
         grid[r, slot, n] = (th_bulk + th0) / n_agents
         grid[r, slot, n + 1] = np.exp(-pw * th0)
         grid[r, slot, n + 2] = chaos0

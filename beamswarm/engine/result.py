@@ -57,6 +57,9 @@ class SimulationResult:
     chaos_T_replicates, chaos, chaos_paths : ndarray or None
         With ``coupling``: ``(1/N) sum_k |x^k - y^k|^2`` at ``T`` per replicate, its replicate
         average on the save grid, and per replicate on the save grid.
+    limit_paths : ndarray (R, S, n) or None
+        With ``coupling``: the mean field limit mean ``m`` the twins see, per replicate on the
+        save grid (random under common noise: it is stepped with the replicate's ``dW^0``).
     final_states, final_twin_states : ndarray (R, N, n) or None
         Only with ``return_final_states=True``.
     normals : int
@@ -98,6 +101,7 @@ class SimulationResult:
     chaos_T_replicates: np.ndarray | None
     chaos: np.ndarray | None
     chaos_paths: np.ndarray | None
+    limit_paths: np.ndarray | None
     final_states: np.ndarray | None
     final_twin_states: np.ndarray | None
     normals: int
@@ -226,7 +230,8 @@ def _stderr(values) -> float:
 _SAME = ("policy", "deviator", "n_agents", "steps", "dt", "T", "save_every", "seed", "coupling", "state_names",
          "output_map")
 _PER_REPLICATE = ("cost", "cost_agent0", "mean_T", "mean_paths", "theta_sq_paths", "power_paths", "twin_cost",
-                  "twin_cost_agent0", "chaos_T_replicates", "chaos_paths", "final_states", "final_twin_states")
+                  "twin_cost_agent0", "chaos_T_replicates", "chaos_paths", "limit_paths", "final_states",
+                  "final_twin_states")
 
 
 def concat_results(results) -> SimulationResult:

@@ -199,6 +199,7 @@ class _Plan:
         self.chunk_rows = np.array([max(lo, 1) - 1 for lo, _ in self.bounds] + [n_agents - 1], dtype=np.int64)
         self.P = kn.part_width(no)
         self.state_width = kn.state_width(n, no)
+        self.grid_width = 2 * n + 3
         self.work_width = kn.work_width(n, no, self.p)
 
     def normals(self, replicates: int) -> int:
@@ -290,17 +291,18 @@ class _Store:
     """Per-replicate outputs of one superblock of replicates."""
 
     def __init__(self, plan, count, keep_final):
-        self.grid = np.zeros((count, plan.S_, plan.n + 3))
+        self.grid = np.zeros((count, plan.S_, plan.grid_width))
         self.scalars = np.zeros((count, kn.N_SCALARS))
         self.status = np.full(count, -1, dtype=np.int64)
         self.final = np.zeros((count, plan.N, plan.n)) if keep_final else None
         self.final_twin = np.zeros((count, plan.N, plan.n)) if keep_final and plan.coupling else None
 
     def grid_arrays(self, n):
-        """``(mean (R, S, n), mean |theta|^2, power, chaos)`` as contiguous arrays."""
+        """``(mean (R, S, n), mean |theta|^2, power, chaos, limit mean (R, S, n))`` as contiguous arrays."""
         g = self.grid
         return (np.ascontiguousarray(g[..., :n]), np.ascontiguousarray(g[..., n]),
-                np.ascontiguousarray(g[..., n + 1]), np.ascontiguousarray(g[..., n + 2]))
+                np.ascontiguousarray(g[..., n + 1]), np.ascontiguousarray(g[..., n + 2]),
+                np.ascontiguousarray(g[..., n + 3:]))
 
 
 def _final_states(plan, xa, x, out):
@@ -482,8 +484,8 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
         return _RandomStreams.block(plan, seed, offset + lo, hi - lo)
 
     S = plan.S_
-    keep_paths = R * S * (plan.n + 3) <= _PATH_LIMIT
-    block = R if keep_paths else max(1, _PATH_LIMIT // (S * (plan.n + 3)))
+    keep_paths = R * S * plan.grid_width <= _PATH_LIMIT
+    block = R if keep_paths else max(1, _PATH_LIMIT // (S * plan.grid_width))
     bar = None
     if progress and sys.stderr.isatty():
         from tqdm import tqdm
@@ -506,7 +508,7 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
                         break
             _check_status(plan, store, s_lo + offset)
             arrays = store.grid_arrays(plan.n)
-            store.mean_path, store.theta_sq, store.power, store.chaos = arrays
+            store.mean_path, store.theta_sq, store.power, store.chaos, store.limit = arrays
             part_sums = grid_sums(*arrays[:3], arrays[3] if coupling else None)
             store.mean_T = np.ascontiguousarray(store.grid[:, -1, :plan.n])
             store.grid = None
@@ -515,7 +517,7 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
             )
             stores.append(store)
             if not keep_paths:
-                store.mean_path = store.theta_sq = store.power = store.chaos = None
+                store.mean_path = store.theta_sq = store.power = store.chaos = store.limit = None
     finally:
         if pool is not None:
             pool.shutdown()
@@ -562,6 +564,7 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
         chaos_T_replicates=scalars[:, 4].copy() if coupling else None,
         chaos=ch_sum / R if coupling else None,
         chaos_paths=cat("chaos") if keep_paths and coupling else None,
+        limit_paths=cat("limit") if keep_paths and coupling else None,
         final_states=cat("final") if return_final_states else None,
         final_twin_states=cat("final_twin") if return_final_states and coupling else None,
         normals=0 if injected else plan.normals(R),

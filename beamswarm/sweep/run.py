@@ -125,6 +125,10 @@ def _atomic_write_text(path: Path, text: str) -> None:
     os.replace(tmp, path)
 
 
+#: How the gap column is estimated: the pathwise difference minus the control variate of gap.py.
+GAP_METHOD = "control-variate"
+
+
 def _batch_path(out: Path, N: int, b: int) -> Path:
     return out / "points" / f"N{N:07d}_b{b:04d}.npz"
 
@@ -139,16 +143,11 @@ def run_batch(model, policy, spec: SweepSpec, N: int, b: int, *, threads: int = 
     if res.mean_paths is None:
         raise SweepError(f"batch_size: {R} replicates x {spec.steps + 1} steps are too many to keep the mean paths; "
                          f"give a smaller --batch-size")
-    limit_paths = getattr(res, "limit_paths", None)
-    if model.has_common_noise and limit_paths is None:
-        # the control variate needs the limit mean m per replicate, which is random under common
-        # noise; without it the gap is the plain pathwise difference (unbiased, not variance-reduced)
-        ell = np.zeros(R)
-    else:
-        ell = gap_control_variate(model, policy, steps=spec.steps, mean_paths=res.mean_paths,
-                                  limit_paths=limit_paths)
+    # the limit mean m the twins saw, per replicate (random under common noise)
+    ell = gap_control_variate(model, policy, steps=spec.steps, mean_paths=res.mean_paths,
+                              limit_paths=res.limit_paths)
     return {
-        "cost": res.cost, "twin_cost": res.twin_cost, "control_variate": ell,
+        "cost": res.cost, "twin_cost": res.twin_cost, "control_variate": ell, "gap_method": np.array(GAP_METHOD),
         "chaos_T": res.chaos_T_replicates, "mean_T": res.mean_T,
         "mean_avg": res.mean_avg, "mean_second": res.mean_second, "save_times": res.save_times,
         "seed": np.array(res.seed),
@@ -200,6 +199,9 @@ def build_table(out: Path, spec: SweepSpec, exact: _Exact):
         if not all(p.exists() for p in paths):
             continue
         data = [dict(np.load(p)) for p in paths]
+        # batches written before the engine reported m had no control variate under common noise
+        old = "pathwise" if exact.model.has_common_noise else GAP_METHOD
+        methods = {str(d["gap_method"]) if "gap_method" in d else old for d in data}
         cat = {k: np.concatenate([d[k] for d in data]) for k in ("cost", "twin_cost", "control_variate", "chaos_T", "mean_T")}
         ex = exact(N)
         naive = cat["cost"] - cat["twin_cost"]
@@ -213,7 +215,7 @@ def build_table(out: Path, spec: SweepSpec, exact: _Exact):
             "gap_mean": float(np.mean(gap)), "gap_stderr": _stderr(gap),
             "gap_exact": ex["gap_exact"], "gap_exact_continuous": ex["gap_exact_continuous"],
             "gap_naive_mean": float(np.mean(naive)), "gap_naive_stderr": _stderr(naive),
-            "gap_method": "pathwise" if exact.model.has_common_noise else "control-variate",
+            "gap_method": "+".join(sorted(methods)),
             "exploitability": ex["exploitability"],
             "chaos": float(np.mean(cat["chaos_T"])), "chaos_stderr": _stderr(cat["chaos_T"]),
             "mean_error_T": float(np.mean(merr)), "mean_error_T_stderr": _stderr(merr),
