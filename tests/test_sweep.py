@@ -128,10 +128,12 @@ def test_sweep_cli_and_plots(root, tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_paper_sweep_resolves_the_gap(root, tmp_path):
+@pytest.mark.parametrize("scenario", ["paper", "shared_los"])
+def test_paper_sweep_resolves_the_gap(root, tmp_path, scenario):
     """The README's sweep: for every N in 2..1000 the 95% CI half-width of the gap is under 20% of the
-    exact gap, and all points pass the Bonferroni joint test at family level 0.05."""
-    table = run_sweep(root / "scenarios" / "paper.toml", agents=[2, 5, 10, 20, 50, 100, 200, 500, 1000],
+    exact gap, and all points pass the Bonferroni joint test at family level 0.05; on the paper
+    scenario and on its shared-LoS variant (common noise)."""
+    table = run_sweep(root / "scenarios" / f"{scenario}.toml", agents=[2, 5, 10, 20, 50, 100, 200, 500, 1000],
                       replicates=1000, steps=100, seed=1, out=tmp_path, threads=2)
     half = z_quantile(0.95) * table["gap_stderr"]
     assert np.all(half < 0.2 * table["gap_exact"].abs()), table[["N", "gap_mean", "gap_stderr", "gap_exact"]]
