@@ -225,6 +225,16 @@ def test_kernel_exp_is_within_one_ulp_of_numpy():
     tiny = np.array([-746.0, -1e5, -np.inf, np.nan])
     kn.exp_nonpositive(tiny, tiny.size)
     assert np.all(tiny <= 5e-324) and np.all(tiny >= 0.0)
+    # an argument's value does not depend on its position (vector body or scalar remainder),
+    # which keeps the power sums independent of how replicates share a buffer
+    one = np.empty(1)
+    for i in range(0, x.size, 997):
+        one[0] = x[i]
+        kn.exp_nonpositive(one, 1)
+        assert one[0] == got[i], x[i]
+    shifted = x.copy()
+    kn.exp_nonpositive(shifted[3:], x.size - 3)
+    assert np.array_equal(shifted[3:], got[3:])
 
 
 def test_overflow_flag_is_exact_at_the_threshold():
@@ -242,6 +252,12 @@ def test_overflow_flag_is_exact_at_the_threshold():
         part = np.zeros((1, 1, kn.part_width(no)))
         kn.pass_generic(x, x[:, :0], 0, 1, 0, rows, np.zeros((1, 1, rows, 0)), 0, 0, own, mats, 0, 1, Phi, Phi, 0,
                         work, 1.0, False, True, False, part, 0, np.full(1, -1))
+        assert part[0, 0, -1] == (1.0 if flagged else 0.0), value
+        # the unrolled pass (its test inline) gives the same verdict
+        x2 = np.ones((1, rows, no))
+        x2[0, 17, 1] = value
+        kn.chunk_pass(x2, x2[:, :0], 0, rows, np.zeros((1, 1, rows, 0)), 0, own, mats, np.array([no, 1, 1, 0, 0]),
+                      Phi, Phi, 0, work, 1.0, False, True, False, part, 0, np.full(1, -1))
         assert part[0, 0, -1] == (1.0 if flagged else 0.0), value
 
 

@@ -77,6 +77,7 @@ from ._rng import CHUNK
 
 #: A state component beyond this magnitude (or not finite) counts as an overflow.
 OVERFLOW = 1e150
+_HALF_OVERFLOW = 0.5 * OVERFLOW
 
 MAT_A, MAT_B, MAT_GAMMA, MAT_Q, MAT_R, MAT_QBAR, MAT_S, MAT_Q_T, MAT_QBAR_T, MAT_S_T, MAT_C, MAT_D0, MAT_DO = range(13)
 N_MATS = 13
@@ -307,8 +308,10 @@ _EXP_HI, _EXP_LO, _EXP_INV, _EXP_T = _exp_tables()
 #: ``2**-j`` for ``j = 0 .. 1099`` (subnormal past 1022, zero past 1074).
 _POW2 = np.ldexp(1.0, -np.arange(1100))
 _POW2.setflags(write=False)
-#: Agents per block of the save-time statistics (a multiple of 4, see :func:`_power_chaos`).
+#: Exponents per buffer of the save-time statistics (see :func:`_start_pass`).
 _BLOCK = 1024
+#: Agents from which a replicate's exponents fill buffers of their own (below: shared buffers).
+_OWN_SLAB = 32
 
 
 @njit(cache=True, nogil=True, fastmath={"contract"})
@@ -344,61 +347,115 @@ def exp_nonpositive(buf, m):
 
 
 @njit(**_JIT)
-def _power_chaos(x, y, r, lo, hi, own, mats, p, work, wr, oth, pw, coupling, buf):
-    """``(sum exp(-pw |theta|^2), sum |x - y|^2)`` over the rows ``lo..hi-1`` of ``x[r]``.
+def _start_pass(x, y, r0, r1, lo, hi, own, mats, p, work, pw, coupling, save, part, pc, status):
+    """Zero the chunk's row ``part[r, pc]`` of every running replicate and, if ``save``, put
+    there ``sum exp(-pw |theta|^2)`` and ``sum |x - y|^2`` over its rows ``lo..hi-1`` of ``x[r]``.
 
-    ``theta = theta_c + C_o x`` (``theta_c = work[wr, oth:]``, the shared states' part). The
-    exponentials are taken a block of :data:`_BLOCK` agents at a time and summed in four
-    interleaved partial sums (agent ``lo + j`` into sum ``j mod 4``, the last partial block
-    into the first), added as ``(s0 + s1) + (s2 + s3)``: a fixed order for a given chunk.
-    ``buf``: scratch of :data:`_BLOCK` values.
+    ``theta = theta_c + C_o x`` (``theta_c`` the shared states' part, in ``work[r]``). Agent
+    ``lo + j``'s term goes to partial sum ``j mod 4`` of its replicate, in agent order, and the
+    four are added as ``(s0 + s1) + (s2 + s3)``. The exponentials are taken by the vectorized
+    :func:`exp_nonpositive`, a buffer of :data:`_BLOCK` at a time: blocks of one replicate when
+    it has :data:`_OWN_SLAB` agents or more, else the terms of consecutive replicates share a
+    buffer (one call per buffer however few agents each has). Either way each term and each partial sum is the
+    same (``exp_nonpositive`` does not depend on an argument's position, tests), so the result
+    depends neither on the batch nor on the path.
     """
     no = x.shape[2]
-    l0 = l1 = l2 = l3 = 0.0
-    chaos = 0.0
-    for b0 in range(lo, hi, _BLOCK):
-        b1 = min(hi, b0 + _BLOCK)
-        m = b1 - b0
-        if p == 1 and no <= 2:  # the usual sizes, unrolled (the same arithmetic)
-            t_c = work[wr, oth]
-            k0 = mats[MAT_C, 0, own[0]]
-            k1 = mats[MAT_C, 0, own[1]] if no == 2 else 0.0
-            xr = x[r, b0:b1]
-            if no == 2:
-                for j in range(m):
-                    th = t_c
-                    th += k0 * xr[j, 0]
-                    th += k1 * xr[j, 1]
-                    buf[j] = -pw * (th * th)
-            else:
-                for j in range(m):
-                    th = t_c
-                    th += k0 * xr[j, 0]
-                    buf[j] = -pw * (th * th)
+    n = work.shape[1] - 4 * no - p
+    oth = 4 * no + n
+    opw = 2 * no + 2 * no * no
+    for r in range(r0, r1):
+        if status[r] >= 0:
+            continue
+        for j in range(part.shape[2]):
+            part[r, pc, j] = 0.0
+    if not save:
+        return
+    buf = np.empty(_BLOCK)
+    slab = np.empty(_BLOCK)
+    slot = np.empty(_BLOCK, dtype=np.int64)  # where each buffered term is summed
+    lanes = np.zeros(4 * (r1 - r0))
+    fill = 0
+    unrolled = p == 1 and no <= 2  # the usual sizes (the same arithmetic as the general loop)
+    k0 = mats[MAT_C, 0, own[0]] if unrolled else 0.0
+    k1 = mats[MAT_C, 0, own[1]] if unrolled and no == 2 else 0.0
+    for r in range(r0, r1):
+        if status[r] >= 0:
+            continue
+        t_c = work[r, oth]
+        base = 4 * (r - r0)
+        if unrolled and hi - lo >= _OWN_SLAB:
+            l0 = l1 = l2 = l3 = 0.0
+            for b0 in range(lo, hi, _BLOCK):  # b0 - lo is a multiple of 4
+                m = min(hi, b0 + _BLOCK) - b0
+                xr = x[r, b0:b0 + m]
+                if no == 2:
+                    for j in range(m):
+                        th = t_c
+                        th += k0 * xr[j, 0]
+                        th += k1 * xr[j, 1]
+                        slab[j] = -pw * (th * th)
+                else:
+                    for j in range(m):
+                        th = t_c
+                        th += k0 * xr[j, 0]
+                        slab[j] = -pw * (th * th)
+                exp_nonpositive(slab, m)
+                q = m - m % 4
+                for j in range(0, q, 4):
+                    l0 += slab[j]
+                    l1 += slab[j + 1]
+                    l2 += slab[j + 2]
+                    l3 += slab[j + 3]
+                for j in range(q, m):
+                    if j % 4 == 0:
+                        l0 += slab[j]
+                    elif j % 4 == 1:
+                        l1 += slab[j]
+                    else:
+                        l2 += slab[j]
+            lanes[base] = l0
+            lanes[base + 1] = l1
+            lanes[base + 2] = l2
+            lanes[base + 3] = l3
         else:
-            for kk in range(b0, b1):
-                th2 = 0.0
-                for pp in range(p):
-                    th = work[wr, oth + pp]
-                    for a in range(no):
-                        th += mats[MAT_C, pp, own[a]] * x[r, kk, a]
-                    th2 += th * th
-                buf[kk - b0] = -pw * th2
+            for kk in range(lo, hi):
+                if unrolled:
+                    th = t_c
+                    th += k0 * x[r, kk, 0]
+                    if no == 2:
+                        th += k1 * x[r, kk, 1]
+                    th2 = th * th
+                else:
+                    th2 = 0.0
+                    for pp in range(p):
+                        th = work[r, oth + pp]
+                        for a in range(no):
+                            th += mats[MAT_C, pp, own[a]] * x[r, kk, a]
+                        th2 += th * th
+                buf[fill] = -pw * th2
+                slot[fill] = base + ((kk - lo) & 3)
+                fill += 1
+                if fill == _BLOCK:
+                    exp_nonpositive(buf, fill)
+                    for j in range(fill):
+                        lanes[slot[j]] += buf[j]
+                    fill = 0
         if coupling:
-            for kk in range(b0, b1):
+            chaos = 0.0
+            for kk in range(lo, hi):
                 for a in range(no):
                     d = x[r, kk, a] - y[r, kk, a]
                     chaos += d * d
-        exp_nonpositive(buf, m)
-        q = m - m % 4
-        for j in range(0, q, 4):
-            l0 += buf[j]
-            l1 += buf[j + 1]
-            l2 += buf[j + 2]
-            l3 += buf[j + 3]
-        for j in range(q, m):
-            l0 += buf[j]
-    return (l0 + l1) + (l2 + l3), chaos
+            part[r, pc, opw + 1] = chaos
+    exp_nonpositive(buf, fill)
+    for j in range(fill):
+        lanes[slot[j]] += buf[j]
+    for r in range(r0, r1):
+        if status[r] >= 0:
+            continue
+        b = 4 * (r - r0)
+        part[r, pc, opw] = (lanes[b] + lanes[b + 1]) + (lanes[b + 2] + lanes[b + 3])
 
 
 @njit(**_JIT)
@@ -421,7 +478,7 @@ def _moments_bound(part, pr, pc, o1, o2, no, work, wr, oref):
     NaN or an infinite sum fails the test).
     """
     for a in range(no):
-        if not np.sqrt(part[pr, pc, o2 + a * no + a]) + abs(work[wr, oref + a]) <= 0.5 * OVERFLOW:
+        if not np.sqrt(part[pr, pc, o2 + a * no + a]) + abs(work[wr, oref + a]) <= _HALF_OVERFLOW:
             return False
     return True
 
@@ -446,25 +503,19 @@ def _pass_generic(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy,
         part, pc, status):
     """Any sizes; see :func:`chunk_pass` (rows ``lo..hi-1`` of ``x[r]``, noise rows from
     ``z[r, zk, zlo]`` on, coefficients from ``work[r]``, sums into ``part[r, pc]``)."""
-    buf = np.empty(_BLOCK if save else 0)
+    _start_pass(x, y, r0, r1, lo, hi, own, mats, p, work, pw, coupling, save, part, pc, status)
+    if not update:
+        return
     for r in range(r0, r1):
         if status[r] >= 0:
             continue
         no = x.shape[2]
         n = work.shape[1] - 4 * no - p
-        oc, ocy, oref, orefy, _oxb, oth = _work_offsets(n, no)
+        oc, ocy, oref, orefy, _oxb, _oth = _work_offsets(n, no)
         o2 = no
         o3 = no + no * no
         o4 = 2 * no + no * no
         opw = 2 * no + 2 * no * no
-        for j in range(part.shape[2]):
-            part[r, pc, j] = 0.0
-        if save:
-            power, chaos = _power_chaos(x, y, r, lo, hi, own, mats, p, work, r, oth, pw, coupling, buf)
-            part[r, pc, opw] = power
-            part[r, pc, opw + 1] = chaos
-        if not update:
-            continue
         xn = np.empty(no)
         yn = np.empty(no)
         for kk in range(lo, hi):
@@ -508,20 +559,14 @@ def _pass_2(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, wo
     Same arithmetic, in the same order, as the generic pass; the coefficients live in registers
     (``S2`` is symmetric: its off-diagonal sum is formed once, bitwise the generic pass's two).
     """
-    buf = np.empty(_BLOCK if save else 0)
+    _start_pass(x, y, r0, r1, lo, hi, own, mats, p, work, pw, coupling, save, part, pc, status)
+    if not update:
+        return
     for r in range(r0, r1):
         if status[r] >= 0:
             continue
         n = work.shape[1] - 8 - p
-        oc, ocy, oref, orefy, _oxb, oth = _work_offsets(n, 2)
-        for j in range(part.shape[2]):
-            part[r, pc, j] = 0.0
-        if save:
-            power, chaos = _power_chaos(x, y, r, lo, hi, own, mats, p, work, r, oth, pw, coupling, buf)
-            part[r, pc, 12] = power
-            part[r, pc, 13] = chaos
-        if not update:
-            continue
+        oc, ocy, oref, orefy, _oxb, _oth = _work_offsets(n, 2)
         p00, p01, p10, p11 = Phi[i, 0, 0], Phi[i, 0, 1], Phi[i, 1, 0], Phi[i, 1, 1]
         c0, c1 = work[r, oc], work[r, oc + 1]
         sh0, sh1 = work[r, oref], work[r, oref + 1]
@@ -593,27 +638,26 @@ def _pass_2(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, wo
         part[r, pc, 9] = t01
         part[r, pc, 10] = t01
         part[r, pc, 11] = t11
-        part[r, pc, 14] = _overflow_flag(x, y, r, lo, hi, part, r, pc, 2, work, r, oref, orefy, coupling)
+        # the moments clear the chunk (see _moments_bound; inline: no call per replicate)
+        clear = (np.sqrt(s00) + abs(sh0) <= _HALF_OVERFLOW and np.sqrt(s11) + abs(sh1) <= _HALF_OVERFLOW)
+        if coupling:
+            clear = clear and np.sqrt(t00) + abs(u0) <= _HALF_OVERFLOW and np.sqrt(t11) + abs(u1) <= _HALF_OVERFLOW
+        if not clear:
+            part[r, pc, 14] = _overflow_flag(x, y, r, lo, hi, part, r, pc, 2, work, r, oref, orefy, coupling)
 
 
 @njit(**_JIT)
 def _pass_1(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, work, pw, coupling, update, save,
         part, pc, status):
     """The generic pass unrolled for one own component and at most one noise column."""
-    buf = np.empty(_BLOCK if save else 0)
+    _start_pass(x, y, r0, r1, lo, hi, own, mats, p, work, pw, coupling, save, part, pc, status)
+    if not update:
+        return
     for r in range(r0, r1):
         if status[r] >= 0:
             continue
         n = work.shape[1] - 4 - p
-        oc, ocy, oref, orefy, _oxb, oth = _work_offsets(n, 1)
-        for j in range(part.shape[2]):
-            part[r, pc, j] = 0.0
-        if save:
-            power, chaos = _power_chaos(x, y, r, lo, hi, own, mats, p, work, r, oth, pw, coupling, buf)
-            part[r, pc, 4] = power
-            part[r, pc, 5] = chaos
-        if not update:
-            continue
+        oc, ocy, oref, orefy, _oxb, _oth = _work_offsets(n, 1)
         p00 = Phi[i, 0, 0]
         c0 = work[r, oc]
         sh0 = work[r, oref]
@@ -646,7 +690,11 @@ def _pass_1(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, wo
         part[r, pc, 1] = s00
         part[r, pc, 2] = t0
         part[r, pc, 3] = t00
-        part[r, pc, 6] = _overflow_flag(x, y, r, lo, hi, part, r, pc, 1, work, r, oref, orefy, coupling)
+        clear = np.sqrt(s00) + abs(sh0) <= _HALF_OVERFLOW
+        if coupling:
+            clear = clear and np.sqrt(t00) + abs(u0) <= _HALF_OVERFLOW
+        if not clear:
+            part[r, pc, 6] = _overflow_flag(x, y, r, lo, hi, part, r, pc, 1, work, r, oref, orefy, coupling)
 
 
 @njit(**_JIT)
