@@ -102,10 +102,6 @@ def part_width(no: int) -> int:
     return 2 * no + 2 * no * no + 3
 
 
-def scratch_width(n: int, m: int, p: int) -> int:
-    return max(n, m, p, 1)
-
-
 _JIT = dict(cache=True, nogil=True)
 
 
@@ -1195,7 +1191,7 @@ def _chunk_passes(n_agents, groups, states, qo, p, own, mats, Phi, Phiy, i, work
                     for l in range(qo):
                         z0[0, 0, 0, l] = buf[l]
             _pass(x, y, 0, 1, chunk_rows[c], chunk_rows[c + 1], z, 0, skip, own, mats, qo, p, Phi, Phiy, i, work,
-                     pw, coupling, update, save, part, c, status)
+                  pw, coupling, update, save, part, c, status)
 
 
 @njit(**_JIT)
@@ -1216,11 +1212,11 @@ def run_chunked(i0, i1, n_steps, dt, n_agents, own, shr, mats, dims, pw, Phi, Ph
         if q0 > 0:
             _fill(common, dW0[0, 0], _KI, _WI, _FI)
         _begin(i, 0, 0, 1, dt, n_agents, own, shr, mats, dims, pw, gains, H, dW0, save_slot, coupling, st, work,
-                  grid, status, vec)
+               grid, status, vec)
         _chunk_passes(N, groups, states, qo, p, own, mats, Phi, Phiy, i, work, pw, coupling, True, save_slot[i] >= 0,
                       chunk_rows, bufs, z0, x, y, part, status)
         _end(i, 0, 0, 1, dt, n_agents, own, mats, dims, gains, z0, 0, dW0, save_slot, coupling, part, st, work,
-                grid, status, vec)
+             grid, status, vec)
         if status[0] >= 0:
             return
     if i1 == n_steps:
@@ -1228,4 +1224,4 @@ def run_chunked(i0, i1, n_steps, dt, n_agents, own, shr, mats, dims, pw, Phi, Ph
         _chunk_passes(N, groups, states, qo, p, own, mats, Phi, Phiy, 0, work, pw, coupling, False, True, chunk_rows,
                       bufs, z0, x, y, part, status)
         terminal(n_agents, own, shr, mats, dims, gains, H, pw, save_slot[n_steps], coupling, part, st, work, grid,
-                    scalars, status, vec)
+                 scalars, status, vec)

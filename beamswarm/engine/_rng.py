@@ -31,7 +31,7 @@ import numbers
 import numpy as np
 
 from ..errors import SimulationError
-from ._normal import seeded_states, sfc64_state
+from ._normal import seeded_states
 
 #: Number of agents per random stream and per unit of parallel work.
 CHUNK = 2 ** 14

@@ -383,13 +383,13 @@ def _run_chunked(plan, streams, r_local, store, threads, tick):
         bufs = np.empty((G, CHUNK * max(plan.r0, 1)))
         zi0 = np.zeros((1, plan.r0))
         kn.init_chunked(N, groups, states, plan.r0, plan.init_mean, plan.init_F, plan.x0, plan.own, coupling,
-                               plan.chunk_rows, bufs, zi0, x, y, st, part)
+                        plan.chunk_rows, bufs, zi0, x, y, st, part)
         bufs = np.empty((G, CHUNK * plan.qo))
         for i0 in range(0, K, _STEPS_PER_CALL):
             i1 = min(K, i0 + _STEPS_PER_CALL)
-            kn.run_chunked(i0, i1, K, plan.dt, float(N), plan.own, plan.shr, plan.mats, plan.dims, plan.pw,
-                                  plan.Phi, plan.Phiy, plan.gains, plan.H, plan.save_slot, coupling, plan.chunk_rows,
-                                  groups, states, common, bufs, z0, dW0, x, y, st, work, part, grid, scalars, status)
+            kn.run_chunked(i0, i1, K, plan.dt, float(N), plan.own, plan.shr, plan.mats, plan.dims, plan.pw, plan.Phi,
+                           plan.Phiy, plan.gains, plan.H, plan.save_slot, coupling, plan.chunk_rows, groups, states,
+                           common, bufs, z0, dW0, x, y, st, work, part, grid, scalars, status)
             tick(i1 - i0)
             if status[0] >= 0:
                 return
