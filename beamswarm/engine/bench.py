@@ -6,8 +6,8 @@ variant, which needs half the normals), in one process:
 (a) the engine (:func:`beamswarm.engine.simulate`, one replicate, ``threads`` threads);
 (b) a straightforward vectorized numpy Euler-Maruyama of the same model and policy, written as a
     user would write it: ``x`` an ``(N, n)`` array, ``x @ A.T``, ``rng.standard_normal`` every
-    step, the same costs and save-time statistics (timed on fewer steps: its rate per step is
-    constant);
+    step, the same costs and save-time statistics at the same share of the steps (one in
+    ``steps // 50``; timed on fewer steps: its rate per step is constant);
 (c) an RNG-only loop drawing the engine's number of normals per step with the engine's own
     generator (SFC64 states and :func:`beamswarm.engine._normal.fill_standard_normal` into
     buffers) on as many threads as the engine, and on one thread for reference. The numpy
@@ -244,7 +244,7 @@ def run_bench(*, agents=DEFAULT_AGENTS, steps=DEFAULT_STEPS, threads=None, numpy
             for _ in range(repeat):
                 t = time.perf_counter()
                 np_cost, _ = numpy_euler(model, policy, n_agents=N, steps=numpy_steps,
-                                         rng=np.random.default_rng(seed), save_every=max(1, numpy_steps // 50))
+                                         rng=np.random.default_rng(seed), save_every=save_every)
                 np_s = min(np_s, time.perf_counter() - t)
             np_rate = N * numpy_steps / np_s
             per_step = (res.normals - N * _init_normals(model)) // steps
