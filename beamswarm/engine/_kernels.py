@@ -357,8 +357,7 @@ def _start_pass(x, y, r0, r1, lo, hi, own, mats, p, work, pw, coupling, save, pa
     depends neither on the batch nor on the path.
     """
     no = x.shape[2]
-    n = work.shape[1] - 4 * no - p
-    oth = 4 * no + n
+    oth = work.shape[1] - p  # theta_c, the last p entries of a work row (see _work_offsets)
     opw = 2 * no + 2 * no * no
     for r in range(r0, r1):
         if status[r] >= 0:
@@ -465,9 +464,9 @@ def _any_overflow(x, r, lo, hi):
 
 
 @njit(**_JIT)
-def _moments_bound(part, pr, pc, o1, o2, no, work, wr, oref):
-    """Whether ``sqrt(S2_aa) + |ref_a| <= OVERFLOW / 2`` for every component ``a`` of the sums
-    at ``part[pr, pc, o1:]`` (S1) and ``o2`` (S2) about ``ref = work[wr, oref:]``.
+def _moments_bound(part, pr, pc, o2, no, work, wr, oref):
+    """Whether ``sqrt(S2_aa) + |ref_a| <= OVERFLOW / 2`` for every component ``a``, with the
+    second moments ``S2`` at ``part[pr, pc, o2:]`` (flat) about ``ref = work[wr, oref:]``.
 
     Every agent's ``|x_a| <= |x_a - ref_a| + |ref_a| <= sqrt(S2_aa) + |ref_a|``, so this
     clears a chunk of overflow without looking at its agents (the factor 1/2 covers rounding;
@@ -484,14 +483,16 @@ def _overflow_flag(x, y, r, lo, hi, part, pr, pc, no, work, wr, oref, orefy, cou
     """1.0 if a new state of the chunk overflowed, else 0.0: the moments clear the usual case;
     otherwise the chunk's states are looked at one by one (so the verdict is exact)."""
     o3 = no + no * no
-    clear = _moments_bound(part, pr, pc, 0, no, no, work, wr, oref)
+    clear = _moments_bound(part, pr, pc, no, no, work, wr, oref)
     if coupling:
-        clear = clear and _moments_bound(part, pr, pc, o3, o3 + no, no, work, wr, orefy)
-    if clear:
-        return 0.0
-    if _any_overflow(x, r, lo, hi) or (coupling and _any_overflow(y, r, lo, hi)):
-        return 1.0
-    return 0.0
+        clear = clear and _moments_bound(part, pr, pc, o3 + no, no, work, wr, orefy)
+    return 0.0 if clear else _scan_overflow(x, y, r, lo, hi, coupling)
+
+
+@njit(**_JIT)
+def _scan_overflow(x, y, r, lo, hi, coupling):
+    """1.0 if a state of the rows ``lo..hi-1`` of ``x[r]`` (or, with coupling, ``y[r]``) overflowed, else 0.0."""
+    return 1.0 if _any_overflow(x, r, lo, hi) or (coupling and _any_overflow(y, r, lo, hi)) else 0.0
 
 
 @njit(**_JIT)
@@ -634,12 +635,12 @@ def _pass_2(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, wo
         part[r, pc, 9] = t01
         part[r, pc, 10] = t01
         part[r, pc, 11] = t11
-        # the moments clear the chunk (see _moments_bound; inline: no call per replicate)
+        # the moments clear the chunk (as _moments_bound, inline: no call per replicate)
         clear = (np.sqrt(s00) + abs(sh0) <= _HALF_OVERFLOW and np.sqrt(s11) + abs(sh1) <= _HALF_OVERFLOW)
         if coupling:
             clear = clear and np.sqrt(t00) + abs(u0) <= _HALF_OVERFLOW and np.sqrt(t11) + abs(u1) <= _HALF_OVERFLOW
         if not clear:
-            part[r, pc, 14] = _overflow_flag(x, y, r, lo, hi, part, r, pc, 2, work, r, oref, orefy, coupling)
+            part[r, pc, 14] = _scan_overflow(x, y, r, lo, hi, coupling)
 
 
 @njit(**_JIT)
@@ -690,7 +691,7 @@ def _pass_1(x, y, r0, r1, lo, hi, z, zk, zlo, own, mats, qo, p, Phi, Phiy, i, wo
         if coupling:
             clear = clear and np.sqrt(t00) + abs(u0) <= _HALF_OVERFLOW
         if not clear:
-            part[r, pc, 6] = _overflow_flag(x, y, r, lo, hi, part, r, pc, 1, work, r, oref, orefy, coupling)
+            part[r, pc, 6] = _scan_overflow(x, y, r, lo, hi, coupling)
 
 
 @njit(**_JIT)
