@@ -1,0 +1,42 @@
+"""The default step policy: how many time steps a computation uses when nobody says.
+
+One rule for every entry point (library, CLI, sweeps):
+
+1. an explicit ``steps=`` argument (``--steps`` on the command line) wins;
+2. else the scenario's own table: ``[solver] steps`` for the mean field solvers, ``[run] steps``
+   for Monte Carlo (``simulate``, ``compare``, ``sweep``, studies);
+3. else the constants below: :data:`SOLVER_STEPS` for the solvers' time grid (their error
+   is ``O(dt^2)`` or better, so a fine grid is cheap) and :data:`SIMULATION_STEPS` for Monte
+   Carlo (its discretization bias is ``O(dt)`` and every step costs ``N`` agent-updates; the
+   exact theory is evaluated at the run's own ``dt``, so the comparison is unbiased whatever
+   the choice).
+
+``beamswarm bench`` is a benchmark, not a computation, and times a fixed 200-step run.
+"""
+
+from __future__ import annotations
+
+#: Intervals of the mean field solvers' time grid ``t_i = i T / K``.
+SOLVER_STEPS = 2000
+#: Euler-Maruyama steps of a Monte Carlo run.
+SIMULATION_STEPS = 1000
+
+
+def solver_steps(steps=None, scenario=None) -> int:
+    """Steps of a mean field solve: ``steps``, else ``scenario.solver['steps']``, else :data:`SOLVER_STEPS`."""
+    return _pick(steps, None if scenario is None else scenario.solver.get("steps"), SOLVER_STEPS)
+
+
+def simulation_steps(steps=None, scenario=None) -> int:
+    """Steps of a Monte Carlo run: ``steps``, else ``scenario.run['steps']``, else :data:`SIMULATION_STEPS`."""
+    return _pick(steps, None if scenario is None else scenario.run.get("steps"), SIMULATION_STEPS)
+
+
+def _pick(given, from_scenario, default) -> int:
+    for value in (given, from_scenario):
+        if value is not None:
+            return int(value)
+    return default
+
+
+__all__ = ["SOLVER_STEPS", "SIMULATION_STEPS", "solver_steps", "simulation_steps"]
