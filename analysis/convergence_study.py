@@ -20,8 +20,10 @@ matplotlib.use("Agg")
 
 import numpy as np  # noqa: E402
 
-from beamswarm.plotting import plot_sweep_folder  # noqa: E402
-from beamswarm.sweep import fit_power_law, joint_gap_test, run_sweep  # noqa: E402
+from beamswarm import load_scenario  # noqa: E402
+from beamswarm.defaults import simulation_steps  # noqa: E402
+from beamswarm.stats import fit_power_law  # noqa: E402
+from beamswarm.sweep import joint_gap_test, run_sweep, write_figures  # noqa: E402
 
 DEFAULT_AGENTS = "2,5,10,20,50,100,200,500,1000"
 
@@ -39,10 +41,13 @@ def main(argv=None):
     args = ap.parse_args(argv)
     out = Path(args.out)
     t0 = time.perf_counter()
-    table = run_sweep(args.scenario, agents=args.agents, replicates=args.replicates, out=out, steps=args.steps,
-                      seed=args.seed, policy=args.policy, threads=args.threads)
+    scenario = load_scenario(args.scenario)
+    result = run_sweep(scenario.model, n_agents=args.agents, replicates=args.replicates, out=out,
+                       steps=simulation_steps(args.steps, scenario), seed=args.seed, policy=args.policy,
+                       threads=args.threads, scenario_path=args.scenario, scenario_text=scenario.text)
     wall = time.perf_counter() - t0
-    figures = plot_sweep_folder(out)
+    table = result.table
+    figures = write_figures(result, out)
     N = table["N"].to_numpy(dtype=float)
     lines = [f"# Convergence study: {args.scenario}", "",
              f"{len(table)} values of N, {args.replicates} replicates each, {int(table['steps'].iloc[0])} Euler steps, "

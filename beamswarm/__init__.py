@@ -12,8 +12,10 @@ simulate, SimulationResult, concat_results
     the Monte Carlo engine
 exact_cost, best_response, exploitability, social_optimum
     exact finite-N theory
-run_sweep, load_sweep
-    N-sweeps
+compare, Comparison
+    Monte Carlo beside exact theory: z-scores, p-values, a joint verdict
+sweep, SweepResult, run_sweep, open_sweep, load_sweep
+    N-sweeps in memory, and into a resumable folder
 """
 
 from .errors import BeamswarmError, ModelError, ScenarioError, SimulationError, SolverError
@@ -23,7 +25,8 @@ from .model import LQModel, Scenario, load_scenario, optical_beam_model
 from .policy import POLICIES, AffinePolicy, build_policy
 from .engine import SimulationResult, concat_results, simulate
 from .exact import best_response, exact_cost, exploitability, social_optimum
-from .sweep import load_sweep, run_sweep
+from .compare import Comparison, compare
+from .sweep import SweepResult, load_sweep, open_sweep, run_sweep, sweep
 
 __version__ = "0.1.0"
 
@@ -33,6 +36,7 @@ __all__ = [
     "AffinePolicy", "build_policy", "POLICIES",
     "simulate", "SimulationResult", "concat_results",
     "exact_cost", "best_response", "exploitability", "social_optimum",
-    "run_sweep", "load_sweep",
+    "compare", "Comparison",
+    "sweep", "SweepResult", "run_sweep", "open_sweep", "load_sweep",
     "BeamswarmError", "ModelError", "ScenarioError", "SimulationError", "SolverError",
 ]

@@ -1,4 +1,5 @@
-"""Matplotlib figures. Every function takes results, draws, and returns the figure or axes.
+"""Matplotlib figures. Every function takes results or DataFrames, draws, and returns the figure
+or axes; none reads a file or runs a computation of the theory (results carry what is drawn).
 
 The backend is whatever matplotlib picks; scripts and tests that write files call
 ``matplotlib.use("Agg")`` first (the CLI does).
@@ -66,7 +67,7 @@ def plot_solve_report(poa, *, state_names=None):
 
 # ---------------------------------------------------------------------- sweeps
 def _ci(table, col, level=0.95):
-    from .sweep.stats import z_quantile
+    from .stats import z_quantile
 
     return z_quantile(level) * table[col]
 
@@ -92,10 +93,9 @@ def plot_cost_vs_n(table, ax=None, *, level=0.95):
     return ax
 
 
-def plot_gap_vs_n(table, ax=None, *, level=0.95):
-    """|J^N - J^inf| on log-log axes: variance-reduced estimates with CIs, exact gaps, fitted slope, 1/N."""
-    from .sweep.stats import fit_power_law
-
+def plot_gap_vs_n(table, ax=None, *, level=0.95, fit=None):
+    """|J^N - J^inf| on log-log axes: variance-reduced estimates with CIs, exact gaps, 1/N, and the
+    fitted slope ``fit`` (a :class:`beamswarm.stats.PowerLawFit`, e.g. ``SweepResult.gap_fit``) if given."""
     plt = _plt()
     if ax is None:
         _, ax = plt.subplots(figsize=(6.5, 4.2))
@@ -105,8 +105,7 @@ def plot_gap_vs_n(table, ax=None, *, level=0.95):
     ax.errorbar(N, np.abs(g), yerr=np.minimum(h, 0.999 * np.abs(g)), fmt="o", ms=4, capsize=3,
                 label=f"Monte Carlo (coupled, control variate), {level:.0%} CI")
     ax.plot(N, np.abs(table["gap_exact"]), "-", label="exact gap at this dt")
-    if len(N) >= 3 and np.all(np.abs(g) > h):
-        fit = fit_power_law(N, g, se, level=level)
+    if fit is not None:
         lo, hi = fit.slope_ci
         ax.plot(N, fit.predict(N), ":", color="C3",
                 label=f"fit: slope {fit.slope:.3f} [{lo:.3f}, {hi:.3f}]")
@@ -122,10 +121,9 @@ def plot_gap_vs_n(table, ax=None, *, level=0.95):
     return ax
 
 
-def plot_exploitability_vs_n(table, ax=None):
-    """Exact epsilon-Nash exploitability eps_N (what one agent gains by best responding)."""
-    from .sweep.stats import fit_power_law
-
+def plot_exploitability_vs_n(table, ax=None, *, fit=None):
+    """Exact epsilon-Nash exploitability eps_N (what one agent gains by best responding), with the
+    fitted slope ``fit`` (e.g. ``SweepResult.exploitability_fit``) if given."""
     plt = _plt()
     if ax is None:
         _, ax = plt.subplots(figsize=(6.5, 4.2))
@@ -134,8 +132,7 @@ def plot_exploitability_vs_n(table, ax=None):
     ok = np.isfinite(eps) & (eps > 0)
     if ok.any():
         ax.loglog(N[ok], eps[ok], "o-", ms=4, label="exact eps_N")
-        if ok.sum() >= 3:
-            fit = fit_power_law(N[ok], eps[ok])
+        if fit is not None:
             ax.plot(N[ok], fit.predict(N[ok]), ":", label=f"fit: slope {fit.slope:.3f}")
         ax.legend(fontsize=8)
     else:
@@ -189,49 +186,48 @@ def plot_mean_over_time(times, mean_avg, mean_second, eta, *, n_agents, replicat
     return ax
 
 
-def plot_sweep_folder(out, *, prefix=""):
-    """Write the sweep figures of folder ``out`` as PNGs; returns their paths."""
-    from pathlib import Path
-
-    from .sweep.run import load_sweep
-
-    out = Path(out)
-    table = load_sweep(out)
+def plot_sweep(result) -> dict:
+    """The figures of a :class:`beamswarm.sweep.SweepResult`: ``{name: Figure}`` with cost, gap,
+    exploitability and chaos against N, and the empirical mean over time of the smallest N."""
     plt = _plt()
-    paths = []
-    for name, fn in (("cost_vs_N", plot_cost_vs_n), ("gap_vs_N", plot_gap_vs_n),
-                     ("exploitability_vs_N", plot_exploitability_vs_n), ("chaos_vs_N", plot_chaos_vs_n)):
+    table = result.table
+    figures = {}
+    for name, draw in (("cost_vs_N", lambda ax: plot_cost_vs_n(table, ax)),
+                       ("gap_vs_N", lambda ax: plot_gap_vs_n(table, ax, fit=result.gap_fit)),
+                       ("exploitability_vs_N", lambda ax: plot_exploitability_vs_n(table, ax,
+                                                                                   fit=result.exploitability_fit)),
+                       ("chaos_vs_N", lambda ax: plot_chaos_vs_n(table, ax))):
         fig, ax = plt.subplots(figsize=(6.5, 4.2))
-        fn(table, ax)
+        draw(ax)
         fig.tight_layout()
-        path = out / f"{prefix}{name}.png"
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
-        paths.append(path)
-    import json
-
-    spec = json.loads((out / "sweep.json").read_text())
-    N_min = int(table["N"].min()) if len(table) else None   # the smallest N shows the fluctuations best
-    if N_min is not None:
-        files = sorted((out / "points").glob(f"N{N_min:07d}_b*.npz"))
-        data = [dict(np.load(f)) for f in files]
-        R = np.array([d["cost"].size for d in data], dtype=float)
-        mean_avg = sum(d["mean_avg"] * r for d, r in zip(data, R)) / R.sum()
-        mean_second = sum(d["mean_second"] * r for d, r in zip(data, R)) / R.sum()
-        from .exact import exact_cost
-        from .model import load_scenario
-
-        model = load_scenario(spec["scenario"]).model
-        eta = exact_cost(model, spec["policy"], n_agents=float("inf"), steps=spec["steps"]).eta
+        figures[name] = fig
+    if result.paths:
+        p = result.paths[min(result.paths)]   # the smallest N shows the fluctuations best
         fig, ax = plt.subplots(figsize=(6.5, 4.2))
-        plot_mean_over_time(data[0]["save_times"], mean_avg, mean_second, eta, n_agents=N_min,
-                            replicates=int(R.sum()), state_names=model.state_names, ax=ax)
+        plot_mean_over_time(p.save_times, p.mean_avg, p.mean_second, p.eta, n_agents=p.N, replicates=p.replicates,
+                            state_names=result.state_names, ax=ax)
         fig.tight_layout()
-        path = out / f"{prefix}mean_over_time.png"
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
-        paths.append(path)
-    return paths
+        figures["mean_over_time"] = fig
+    return figures
+
+
+def plot_comparison(cmp, ax=None):
+    """A :class:`beamswarm.compare.Comparison`: the empirical mean with its spread, its exact mean at
+    the run's dt (dotted) and the mean field eta (dashed)."""
+    res = cmp.simulation
+    ax = plot_mean_over_time(res.save_times, res.mean_avg, res.mean_second, None, n_agents=res.n_agents,
+                             replicates=res.replicates, state_names=res.state_names, ax=ax)
+    idx = cmp.save_indices
+    exact = cmp.reference.discrete.mean[idx]
+    eta = cmp.reference.limit_discrete.eta[idx]
+    for i in range(exact.shape[1]):
+        ax.plot(res.save_times, exact[:, i], ":", color="k", lw=1.0, label="exact E xbar at this dt" if i == 0 else None)
+        ax.plot(res.save_times, eta[:, i], "--", color="gray", lw=0.8, label="eta (N = inf)" if i == 0 else None)
+    verdict = "consistent" if cmp.consistent else "INCONSISTENT"
+    ax.set_title(f"{cmp.label}: N = {res.n_agents}, R = {res.replicates}; MC vs exact {verdict} "
+                 f"(alpha {cmp.alpha:g})")
+    ax.legend(fontsize=7)
+    return ax
 
 
 def plot_simulation(res, ax=None):

@@ -8,16 +8,16 @@ import pytest
 from beamswarm.engine import simulate
 from beamswarm.exact import exact_cost
 from beamswarm.policy import build_policy
-from beamswarm.sweep import SweepError, gap_control_variate, joint_gap_test, load_sweep, point_seed, run_sweep
-from beamswarm.sweep.stats import fit_power_law, z_quantile
+from beamswarm.stats import fit_power_law, z_quantile
+from beamswarm.sweep import SweepError, gap_control_variate, joint_gap_test, load_sweep, point_seed, run_sweep, sweep
 from conftest import scenario_model
 
 ALPHA = 0.01   # family-wise level of the statistical checks in this module (Bonferroni within each test)
 
 
 def test_interrupt_and_resume_gives_the_same_table(root, tmp_path):
-    scen = root / "scenarios" / "scalar.toml"
-    kw = dict(agents=[2, 3, 5], replicates=12, steps=10, seed=3, batch_size=6)
+    scen = scenario_model("scalar")
+    kw = dict(n_agents=[2, 3, 5], replicates=12, steps=10, seed=3, batch_size=6)
     run_sweep(scen, out=tmp_path / "whole", **kw)
 
     class Stop(Exception):
@@ -36,20 +36,23 @@ def test_interrupt_and_resume_gives_the_same_table(root, tmp_path):
 
 
 def test_point_independent_of_other_points(root, tmp_path):
-    scen = root / "scenarios" / "scalar.toml"
-    a = run_sweep(scen, agents=[5, 2], replicates=8, steps=10, seed=9, out=tmp_path / "a")
-    b = run_sweep(scen, agents=[2], replicates=8, steps=10, seed=9, out=tmp_path / "b")
+    scen = scenario_model("scalar")
+    a = run_sweep(scen, n_agents=[5, 2], replicates=8, steps=10, seed=9, out=tmp_path / "a").table
+    b = run_sweep(scen, n_agents=[2], replicates=8, steps=10, seed=9, out=tmp_path / "b").table
     assert a[a.N == 2].reset_index(drop=True).equals(b)
+    # the in-memory sweep computes the same units: the same table, bit for bit
+    assert sweep(scen, n_agents=[5, 2], replicates=8, steps=10, seed=9).table.equals(a)
     assert point_seed(9, 2, 0) != point_seed(9, 5, 0) != point_seed(9, 2, 1)
 
 
 def test_other_settings_refused(root, tmp_path):
-    scen = root / "scenarios" / "scalar.toml"
-    run_sweep(scen, agents=[2], replicates=4, steps=5, out=tmp_path)
+    scen = scenario_model("scalar")
+    run_sweep(scen, n_agents=[2], replicates=4, steps=5, out=tmp_path)
     with pytest.raises(SweepError, match="other settings"):
-        run_sweep(scen, agents=[2], replicates=4, steps=6, out=tmp_path)
+        run_sweep(scen, n_agents=[2], replicates=4, steps=6, out=tmp_path)
     with pytest.raises(SweepError, match="agents"):
-        run_sweep(scen, agents=[1], replicates=4, steps=5, out=tmp_path / "x")
+        run_sweep(scen, n_agents=[1], replicates=4, steps=5, out=tmp_path / "x")
+    assert not (tmp_path / "x").exists()     # settings are validated before anything is created
 
 
 @pytest.fixture(scope="module", params=["paper", "shared_los"])
@@ -133,8 +136,8 @@ def test_paper_sweep_resolves_the_gap(root, tmp_path, scenario):
     """The README's sweep: for every N in 2..1000 the 95% CI half-width of the gap is under 20% of the
     exact gap, and all points pass the Bonferroni joint test at family level 0.05; on the paper
     scenario and on its shared-LoS variant (common noise)."""
-    table = run_sweep(root / "scenarios" / f"{scenario}.toml", agents=[2, 5, 10, 20, 50, 100, 200, 500, 1000],
-                      replicates=1000, steps=100, seed=1, out=tmp_path, threads=2)
+    table = sweep(scenario_model(scenario), n_agents=[2, 5, 10, 20, 50, 100, 200, 500, 1000],
+                  replicates=1000, steps=100, seed=1, threads=2).table
     half = z_quantile(0.95) * table["gap_stderr"]
     assert np.all(half < 0.2 * table["gap_exact"].abs()), table[["N", "gap_mean", "gap_stderr", "gap_exact"]]
     ok, z_crit, z = joint_gap_test(table, alpha=0.05)

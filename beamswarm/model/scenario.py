@@ -30,6 +30,7 @@ noise intensity; ``D`` is recovered as its symmetric square root.
 
 from __future__ import annotations
 
+import stat
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -70,6 +71,8 @@ class Scenario:
     run : dict
         Simulation defaults given in ``[run]`` (``agents``, ``replicates``, ``steps``,
         ``seed``); only the keys the file sets.
+    text : str or None
+        The file's text as read (a sweep keeps a copy of it).
     """
 
     name: str
@@ -78,6 +81,7 @@ class Scenario:
     model: LQModel
     solver: dict = field(default_factory=dict)
     run: dict = field(default_factory=dict)
+    text: str | None = field(default=None, repr=False)
 
     def __repr__(self) -> str:
         return (f"Scenario(name={self.name!r}, path={str(self.path) if self.path else None!r}, "
@@ -204,8 +208,8 @@ def load_scenario(path: str | Path) -> Scenario:
     path = Path(path)
     file = str(path)
     try:
-        with path.open("rb") as fh:
-            data = tomllib.load(fh)
+        text = read_scenario_text(path)
+        data = tomllib.loads(text)
     except FileNotFoundError:
         raise ScenarioError(f"scenario file not found: {file}") from None
     except tomllib.TOMLDecodeError as exc:
@@ -247,7 +251,25 @@ def load_scenario(path: str | Path) -> Scenario:
         table = top.table("run")
         table.check_keys((), _RUN)
         run = {key: table.integer(key, 0 if key == "seed" else 1) for key in _RUN if key in table.data}
-    return Scenario(name=name, description=description, path=path, model=model, solver=solver, run=run)
+    return Scenario(name=name, description=description, path=path, model=model, solver=solver, run=run, text=text)
+
+
+#: Largest scenario file read (a scenario is a few kilobytes of TOML).
+MAX_SCENARIO_BYTES = 1 << 20
+
+
+def read_scenario_text(path) -> str:
+    """The text of a scenario file: a regular file of at most :data:`MAX_SCENARIO_BYTES`, UTF-8."""
+    path = Path(path)
+    st = path.stat()   # FileNotFoundError for a missing file
+    if not stat.S_ISREG(st.st_mode):
+        raise ScenarioError(f"{path}: expected a regular file (a TOML scenario), got "
+                            f"{'a folder' if stat.S_ISDIR(st.st_mode) else 'a device, pipe or socket'}")
+    with path.open("rb") as fh:
+        raw = fh.read(MAX_SCENARIO_BYTES + 1)
+    if len(raw) > MAX_SCENARIO_BYTES:
+        raise ScenarioError(f"{path}: larger than {MAX_SCENARIO_BYTES} bytes; a scenario file is a few kB of TOML")
+    return raw.decode("utf-8")
 
 
 def _cost_block(cost: _Table) -> QuadraticCost:

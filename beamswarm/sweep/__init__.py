@@ -1,8 +1,11 @@
-"""N-sweeps, the variance-reduced gap estimator, and the statistics they use."""
+"""N-sweeps: in memory (:func:`sweep`) or into a resumable folder (:func:`run_sweep`), with the
+variance-reduced gap estimator."""
 
+from .core import (COLUMNS, GAP_METHOD, PointPaths, SweepError, SweepPlan, SweepResult, joint_gap_test, point_seed,
+                   sweep)
 from .gap import gap_control_variate, limit_mean_path
-from .run import COLUMNS, SweepError, joint_gap_test, load_sweep, point_seed, run_sweep
-from .stats import PowerLawFit, fit_power_law, z_quantile
+from .store import SweepWarning, load_sweep, open_sweep, run_sweep, write_figures
 
-__all__ = ["run_sweep", "load_sweep", "joint_gap_test", "point_seed", "COLUMNS", "SweepError",
-           "gap_control_variate", "limit_mean_path", "fit_power_law", "PowerLawFit", "z_quantile"]
+__all__ = ["sweep", "run_sweep", "load_sweep", "open_sweep", "write_figures", "SweepResult", "SweepPlan",
+           "PointPaths", "SweepError", "SweepWarning", "joint_gap_test", "point_seed", "COLUMNS", "GAP_METHOD",
+           "gap_control_variate", "limit_mean_path"]

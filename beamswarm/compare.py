@@ -1,0 +1,392 @@
+"""Monte Carlo beside exact theory: the comparison every check of beamswarm is made of.
+
+:func:`compare` runs the engine and, at the same time step, the exact finite-N theory, and
+returns a :class:`Comparison`: the Monte Carlo estimates, their exact values, and for each
+quantity the z-score and p-value of Monte Carlo against exact.
+
+What "exact" means here
+-----------------------
+``exact``
+    the exact expectation of the *Euler-Maruyama estimator* the engine computes, at the run's
+    ``dt`` (:func:`beamswarm.exact.exact_cost` with ``steps``): Monte Carlo is unbiased for
+    it, so every z-score below has mean 0 and variance 1 up to the central limit theorem over
+    replicates, whatever ``N`` and ``dt``;
+``exact_continuous``
+    the same finite-N system in continuous time (the ``dt -> 0`` limit of ``exact``);
+``limit``
+    the policy's own mean field limit ``N = inf`` (continuous time), the value the finite-N
+    cost approaches; for the equilibrium policy it equals the mean field solution's ``J``.
+
+The tests (one per quantity, two-sided z-tests with the sample standard error of the
+replicates) are judged jointly with Bonferroni's correction: at family level ``alpha`` each
+of the ``m`` checks passes when ``p >= alpha / m``, so a correct engine fails the comparison
+with probability at most ``alpha``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import ModelError
+from .policy import POLICIES, AffinePolicy, resolve_policy
+from .stats import stderr, two_sided_p, z_score
+from .tables import LongTable
+
+#: Family-wise significance level of a comparison's joint test unless given.
+DEFAULT_ALPHA = 0.01
+#: ``deviator=BEST_RESPONSE``: agent 0 plays its exact best response at the run's ``dt``.
+BEST_RESPONSE = "best-response"
+
+
+@dataclass(frozen=True)
+class Check:
+    """One Monte Carlo quantity against its exact value at the run's ``dt``.
+
+    Attributes
+    ----------
+    quantity, component : str
+        What is compared (``"cost"``, ``"mean_T"``, ...) and which component (a state name,
+        or ``""``).
+    estimate, stderr : float
+        The Monte Carlo estimate (a replicate average) and its standard error.
+    exact : float
+        Its exact expectation.
+    z, p_value : float
+        ``z = (estimate - exact) / stderr`` and the two-sided normal p-value ``P(|Z| >= |z|)``.
+    """
+
+    quantity: str
+    component: str
+    estimate: float
+    stderr: float
+    exact: float
+    z: float
+    p_value: float
+
+    @property
+    def label(self) -> str:
+        return self.quantity if not self.component else f"{self.quantity}[{self.component}]"
+
+    @classmethod
+    def of(cls, quantity: str, replicates, exact: float, component: str = "") -> "Check":
+        """The check of the replicate values ``replicates`` against ``exact``."""
+        v = np.asarray(replicates, dtype=float)
+        est, se = float(np.mean(v)), stderr(v)
+        z = z_score(est, se, float(exact))
+        return cls(quantity=quantity, component=component, estimate=est, stderr=se, exact=float(exact), z=z,
+                   p_value=two_sided_p(z))
+
+
+@dataclass(frozen=True)
+class ExactReference:
+    """The exact values a Monte Carlo run of ``policy`` at ``N`` agents and ``steps`` steps should match.
+
+    Attributes
+    ----------
+    discrete, continuous : ExactCost
+        Finite-N exact moments and costs at the run's ``dt`` and in continuous time.
+    limit_discrete, limit_continuous : ExactCost
+        The same at ``N = inf`` (the policy's own mean field limit).
+    exploitability, exploitability_discrete : float or None
+        ``eps_N`` in continuous time and at ``dt`` (MFG policies only).
+    best_response : BestResponse or None
+        Agent 0's exact best response at ``dt`` when it is the deviator.
+    """
+
+    discrete: object
+    continuous: object
+    limit_discrete: object
+    limit_continuous: object
+    exploitability: float | None
+    exploitability_discrete: float | None
+    best_response: object | None = None
+
+    @property
+    def gap(self) -> float:
+        """``J^N - J^inf`` at the run's ``dt`` (what the coupled pathwise gap estimates)."""
+        return self.discrete.J_population - self.limit_discrete.J_population
+
+    @property
+    def gap_continuous(self) -> float:
+        return self.continuous.J_population - self.limit_continuous.J_population
+
+
+def exact_reference(model, policy, *, n_agents, steps, deviator=None, exploitability=True) -> ExactReference:
+    """Exact values for a run (see :class:`ExactReference`); ``deviator`` may be :data:`BEST_RESPONSE`."""
+    from .exact import best_response, exact_cost
+    from .exact import exploitability as eps_of
+
+    pop = resolve_policy(model, policy)
+    br = None
+    if isinstance(deviator, str) and deviator == BEST_RESPONSE:
+        br = best_response(model, pop, n_agents=n_agents, steps=steps)   # the Euler best response at this dt
+        deviator = br.policy
+    elif deviator is not None:
+        deviator = resolve_policy(model, deviator, "deviator")
+    eps = eps_disc = None
+    if exploitability and pop.name.startswith("mfg"):
+        eps = eps_of(model, pop, n_agents=n_agents)
+        eps_disc = br.epsilon if br is not None else eps_of(model, pop, n_agents=n_agents, steps=steps)
+    return ExactReference(
+        discrete=exact_cost(model, pop, n_agents=n_agents, deviator=deviator, steps=steps),
+        continuous=exact_cost(model, pop, n_agents=n_agents, deviator=deviator),
+        limit_discrete=exact_cost(model, pop, n_agents=math.inf, steps=steps),
+        limit_continuous=exact_cost(model, pop, n_agents=math.inf),
+        exploitability=eps, exploitability_discrete=eps_disc, best_response=br,
+    )
+
+
+def mean_field_value(model, policy_name: str):
+    """``J`` of the mean field solution of the policy's concept (MFG or MFC), and a note on its meaning."""
+    from .meanfield._continuous import dense
+
+    concept = "mfg" if policy_name.startswith("mfg") else "mfc"
+    J = dense(model, concept).J
+    note = None
+    if model.has_common_noise and not policy_name.endswith("feedback"):
+        note = (f"the model has common noise: J covers the measured-mean feedback ({concept}-feedback); "
+                f"the deterministic-offset policy '{policy_name}' is compared with it as the reference")
+    return J, note
+
+
+@dataclass(frozen=True, repr=False)
+class Comparison:
+    """A Monte Carlo run beside the exact finite-N theory (see :func:`compare`).
+
+    Attributes
+    ----------
+    simulation : SimulationResult
+        The Monte Carlo run.
+    reference : ExactReference
+        Its exact values (at the run's ``dt``, in continuous time, and in the limit).
+    checks : tuple of Check
+        One z-test per compared quantity.
+    alpha : float
+        Family-wise level of the joint (Bonferroni) test.
+    mean_field_J : float
+        ``J`` of the mean field solution of the policy's concept (``J_MFG`` or ``J_MFC``).
+    mean_field_note : str or None
+        What ``mean_field_J`` means when it is not the policy's own limit.
+    label : str
+        The policy as asked for (``"best-response"`` when agent 0 best responds).
+    state_names : tuple of str
+    """
+
+    simulation: object
+    reference: ExactReference
+    checks: tuple
+    alpha: float
+    mean_field_J: float
+    mean_field_note: str | None
+    label: str
+    state_names: tuple
+
+    # ------------------------------------------------------------------ verdicts
+    @property
+    def level(self) -> float:
+        """Bonferroni level of each check: ``alpha / len(checks)``."""
+        return self.alpha / max(1, len(self.checks))
+
+    @property
+    def consistent(self) -> bool:
+        """Every check passes at :attr:`level` (the joint test at family level ``alpha``)."""
+        return all(not (c.p_value < self.level) for c in self.checks)
+
+    def status(self, check: Check) -> str:
+        """``"consistent"``, ``"inconsistent"`` (p below :attr:`level`) or ``"untested"`` (no standard error)."""
+        if not math.isfinite(check.p_value):
+            return "untested"
+        return "consistent" if check.p_value >= self.level else "inconsistent"
+
+    def check(self, quantity: str, component: str = "") -> Check:
+        for c in self.checks:
+            if (c.quantity, c.component) == (quantity, component):
+                return c
+        raise KeyError(f"no check of {quantity}[{component}]")
+
+    # ------------------------------------------------------------------ exports
+    def to_dict(self) -> dict:
+        """The numbers ``beamswarm simulate --json`` prints (plain Python values)."""
+        res, ref = self.simulation, self.reference
+        out = {
+            "n_agents": res.n_agents,
+            "replicates": res.replicates,
+            "steps": res.steps,
+            "dt": res.dt,
+            "seed": res.seed,
+            "policy": self.label,
+            "population_policy": res.policy,
+            "deviator": res.deviator,
+            "threads": res.threads,
+            "cost_mean": res.cost_mean,
+            "cost_stderr": res.cost_stderr,
+            "cost_mean_field": self.mean_field_J,
+            "cost_mean_field_note": self.mean_field_note,
+            "cost_exact_finite_n": ref.continuous.J_population,
+            "cost_exact_discrete": ref.discrete.J_population,
+            "cost_agent0_mean": res.cost_agent0_mean,
+            "cost_agent0_stderr": res.cost_agent0_stderr,
+            "cost_agent0_exact_discrete": ref.discrete.J_agent0,
+            "mean_T": np.mean(res.mean_T, axis=0),
+            "theta_sq_T": res.theta_sq_mean[-1],
+            "power_T": res.power_mean[-1],
+            "normals": res.normals,
+            "wall_time_s": res.wall_time,
+            "agent_steps_per_s": res.agent_steps_per_s,
+        }
+        if ref.exploitability is not None:
+            out["exploitability"] = ref.exploitability
+            out["exploitability_discrete"] = ref.exploitability_discrete
+        if res.coupling:
+            gap = res.cost_gap
+            out.update({
+                "chaos_T": res.chaos_T,
+                "cost_gap_mean": float(np.mean(gap)),
+                "cost_gap_stderr": float(np.std(gap, ddof=1) / np.sqrt(gap.size)) if gap.size > 1 else None,
+            })
+        out["cost_limit"] = ref.limit_continuous.J_population
+        out["alpha"] = self.alpha
+        out["consistent"] = self.consistent
+        out["checks"] = [{"quantity": c.quantity, "component": c.component, "estimate": c.estimate,
+                          "stderr": c.stderr, "exact": c.exact, "z": c.z, "p_value": c.p_value,
+                          "status": self.status(c)} for c in self.checks]
+        return out
+
+    def to_pandas(self):
+        """Long format (:mod:`beamswarm.tables`): per check ``<q>``, ``<q>_stderr``, ``<q>_exact``,
+        ``<q>_z``, ``<q>_p_value``; over time the Monte Carlo ``mean`` and the exact ``mean_exact``
+        and ``eta`` on the save grid."""
+        table = LongTable()
+        for c in self.checks:
+            table.scalars({c.quantity: c.estimate, f"{c.quantity}_stderr": c.stderr, f"{c.quantity}_exact": c.exact,
+                           f"{c.quantity}_z": c.z, f"{c.quantity}_p_value": c.p_value}, component=c.component)
+        table.scalars({"cost_exact_continuous": self.reference.continuous.J_population,
+                       "cost_limit": self.reference.limit_continuous.J_population})
+        res = self.simulation
+        idx = self.save_indices
+        table.series("mean", res.save_times, res.mean_avg, self.state_names)
+        table.series("mean_exact", res.save_times, self.reference.discrete.mean[idx], self.state_names)
+        table.series("eta", res.save_times, self.reference.limit_discrete.eta[idx], self.state_names)
+        return table.frame(kind="comparison", policy=self.label, n_agents=res.n_agents, replicates=res.replicates,
+                           steps=res.steps, alpha=self.alpha)
+
+    @property
+    def save_indices(self) -> np.ndarray:
+        """Step indices of the run's save times (where the exact grids are read)."""
+        res = self.simulation
+        return np.rint(res.save_times / res.dt).astype(np.int64)
+
+    def plot(self, ax=None):
+        """Empirical mean against its exact mean and eta (:func:`beamswarm.plotting.plot_comparison`)."""
+        from .plotting import plot_comparison
+
+        return plot_comparison(self, ax)
+
+    def summary(self) -> str:
+        """Readable lines: the run, the exact values beside it, and the verdict."""
+        res, ref = self.simulation, self.reference
+        J = self.mean_field_J
+        diff = res.cost_mean - J
+        z = diff / res.cost_stderr if np.isfinite(res.cost_stderr) and res.cost_stderr > 0 else float("nan")
+        zd = self.check("cost").z
+        lines = [res.summary(),
+                 f"mean field value  {J:.6g}  (MC - J = {diff:.4g}, {z:.2f} s.e.; includes the O(dt) and O(1/N) bias)",
+                 f"exact J^N         {ref.continuous.J_population:.8g} (continuous), {ref.discrete.J_population:.8g} "
+                 f"(expectation of this estimator at dt = {res.dt:.3g}; MC is {zd:.2f} s.e. from it)"]
+        if ref.exploitability is not None:
+            lines.append(f"exploitability    {ref.exploitability:.6g} (eps_N, continuous), "
+                         f"{ref.exploitability_discrete:.6g} (at dt)")
+        verdict = "consistent" if self.consistent else "INCONSISTENT"
+        worst = min(self.checks, key=lambda c: c.p_value if math.isfinite(c.p_value) else 1.0)
+        lines.append(f"Monte Carlo vs exact: {verdict} at family level {self.alpha:g} ({len(self.checks)} checks, "
+                     f"Bonferroni; smallest p = {worst.p_value:.3g} for {worst.label})")
+        if self.mean_field_note:
+            lines.append(f"note: {self.mean_field_note}")
+        return "\n".join(lines)
+
+    def __repr__(self) -> str:
+        res = self.simulation
+        return (f"Comparison(policy={self.label!r}, n_agents={res.n_agents}, replicates={res.replicates}, "
+                f"steps={res.steps}, consistent={self.consistent}, alpha={self.alpha})")
+
+
+def make_checks(res, ref: ExactReference, state_names) -> tuple:
+    """The z-tests of a run against its exact values at the run's ``dt``.
+
+    Always the per-agent average cost and the empirical mean at ``T`` (per component); agent
+    0's cost when it deviates; ``|theta_T|^2`` and the power factor at ``T`` when the run kept
+    its per-replicate paths; the pathwise cost gap with coupling and no deviator.
+    """
+    ex = ref.discrete
+    checks = [Check.of("cost", res.cost, ex.J_population)]
+    if res.deviator is not None:
+        checks.append(Check.of("cost_agent0", res.cost_agent0, ex.J_agent0))
+    for j, name in enumerate(state_names):
+        checks.append(Check.of("mean_T", res.mean_T[:, j], ex.mean[-1, j], component=name))
+    if res.theta_sq_paths is not None:
+        checks.append(Check.of("theta_sq_T", res.theta_sq_paths[:, -1], ex.theta_msq[-1]))
+        checks.append(Check.of("power_T", res.power_paths[:, -1], ex.attenuation[-1]))
+    if res.coupling and res.deviator is None:
+        checks.append(Check.of("cost_gap", res.cost_gap, ref.gap))
+    return tuple(checks)
+
+
+def compare(model, policy="mfg", *, n_agents, replicates, steps=None, rng=None, deviator=None, coupling=False,
+            threads=1, alpha=DEFAULT_ALPHA, save_every=None, progress=False) -> Comparison:
+    """Run the Monte Carlo engine and set it beside the exact finite-N theory.
+
+    Parameters
+    ----------
+    model : LQModel
+    policy : str or AffinePolicy
+        What every agent plays (a name from :data:`beamswarm.policy.POLICIES` or an affine
+        feedback).
+    n_agents, replicates : int
+        ``N >= 2`` agents, ``R >= 2`` independent replicates (standard errors need two).
+    steps : int, optional
+        Euler steps (default :data:`beamswarm.defaults.SIMULATION_STEPS`).
+    rng : None, int or numpy.random.Generator
+        Seed of the run (SPEC 7); the integer seed used is in ``simulation.seed``.
+    deviator : str or AffinePolicy, optional
+        Agent 0's policy; ``"best-response"`` is its exact best response at the run's ``dt``.
+    coupling : bool
+        Also run each agent's mean field twin (chaos and the pathwise gap, checked against
+        the exact gap).
+    threads : int
+        Engine threads (the numbers do not depend on it).
+    alpha : float
+        Family-wise level of the joint test (Bonferroni over the checks).
+    save_every : int, optional
+        Save-grid spacing in steps (the engine's default).
+    progress : bool
+        Progress bar of the engine (on a terminal).
+
+    Returns
+    -------
+    Comparison
+    """
+    from .defaults import simulation_steps
+    from .engine import simulate
+
+    if not 0.0 < float(alpha) < 1.0:
+        raise ModelError(f"alpha: expected a level in (0, 1), got {alpha!r}")
+    if isinstance(replicates, int) and not isinstance(replicates, bool) and replicates < 2:
+        raise ModelError(f"replicates: a comparison needs at least 2 replicates (standard errors), got {replicates}")
+    steps = simulation_steps(steps)
+    pop = resolve_policy(model, policy)
+    label = BEST_RESPONSE if isinstance(deviator, str) and deviator == BEST_RESPONSE else pop.name
+    ref = exact_reference(model, pop, n_agents=n_agents, steps=steps, deviator=deviator)
+    dev = ref.best_response.policy if ref.best_response is not None else deviator
+    res = simulate(model, pop, n_agents=n_agents, replicates=replicates, steps=steps, rng=rng, threads=threads,
+                   coupling=coupling, deviator=dev, progress=progress, save_every=save_every)
+    J, note = mean_field_value(model, pop.name) if pop.name in POLICIES else (float("nan"), None)
+    return Comparison(simulation=res, reference=ref, checks=make_checks(res, ref, model.state_names),
+                      alpha=float(alpha), mean_field_J=J, mean_field_note=note, label=label,
+                      state_names=tuple(model.state_names))
+
+
+__all__ = ["compare", "Comparison", "Check", "ExactReference", "exact_reference", "mean_field_value",
+           "make_checks", "DEFAULT_ALPHA", "BEST_RESPONSE"]

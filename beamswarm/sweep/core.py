@@ -1,0 +1,360 @@
+"""N-sweeps in memory: coupled Monte Carlo beside exact finite-N theory, one row per N.
+
+A sweep is a set of *units of work* ``(N, b)``: batch ``b`` of ``batch_size`` replicates at
+``N`` agents, run with synchronous coupling and the engine seed :func:`point_seed` ``(seed, N,
+b)``. A unit's numbers are a pure function of (model, policy, N, b, seed, steps), so they do not
+depend on which other units ran, in what order, or where; a point's row is built from its
+batches in batch order. :func:`sweep` runs every unit in this process and returns a
+:class:`SweepResult`; :mod:`beamswarm.sweep.store` wraps the same units with a folder that
+keeps each finished batch (resume, plots).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import BeamswarmError
+from ..policy import POLICIES, resolve_policy
+from ..stats import fit_power_law, stderr, z_quantile
+from ..tables import LongTable
+from .gap import gap_control_variate
+
+#: The columns of a sweep's table, in order (one row per N).
+COLUMNS = [
+    "N", "replicates", "steps", "seed", "policy",
+    "cost_mean", "cost_stderr", "cost_exact_discrete", "cost_exact_finite_n", "cost_mean_field",
+    "gap_mean", "gap_stderr", "gap_exact", "gap_exact_continuous",
+    "gap_naive_mean", "gap_naive_stderr", "gap_method",
+    "exploitability",
+    "chaos", "chaos_stderr",
+    "mean_error_T", "mean_error_T_stderr", "mean_error_T_exact",
+]
+#: How the gap column is estimated: the pathwise difference minus the control variate of gap.py.
+GAP_METHOD = "control-variate"
+#: Per-replicate arrays of one batch that a point's row is built from.
+BATCH_KEYS = ("cost", "twin_cost", "control_variate", "chaos_T", "mean_T", "mean_avg", "mean_second",
+              "save_times", "seed", "gap_method")
+
+
+class SweepError(BeamswarmError, ValueError):
+    """A sweep was given bad settings, or its folder holds other settings."""
+
+
+def point_seed(seed: int, n_agents: int, batch: int) -> int:
+    """Engine seed of batch ``batch`` at ``n_agents`` agents: a function of these three only."""
+    words = np.random.SeedSequence([int(seed), int(n_agents), int(batch)]).generate_state(2, dtype=np.uint32)
+    return int((int(words[0]) << 31) ^ int(words[1]))
+
+
+def parse_agents(agents) -> tuple:
+    """Agent counts from an iterable or a comma-separated string; each ``>= 2``, no duplicates."""
+    if isinstance(agents, str):
+        try:
+            agents = [int(a) for a in agents.split(",") if a.strip()]
+        except ValueError:
+            raise SweepError(f"agents: expected a comma-separated list of integers, got {agents!r}") from None
+    agents = tuple(int(a) for a in agents)
+    if not agents or min(agents) < 2:
+        raise SweepError(f"agents: expected agent counts >= 2, got {agents!r}")
+    if len(set(agents)) != len(agents):
+        raise SweepError(f"agents: duplicate agent counts in {agents!r}")
+    return agents
+
+
+@dataclass(frozen=True)
+class SweepPlan:
+    """What a sweep runs: agent counts, replicates per N and how they split into batches."""
+
+    agents: tuple
+    replicates: int
+    batch_size: int
+    steps: int
+    seed: int
+    policy: str
+
+    @classmethod
+    def make(cls, *, agents, replicates, steps, seed, policy, batch_size=None) -> "SweepPlan":
+        if policy not in POLICIES:
+            raise SweepError(f"policy: expected one of {', '.join(POLICIES)}, got {policy!r}")
+        replicates = int(replicates)
+        if replicates < 2:
+            raise SweepError(f"replicates: expected at least 2 (standard errors need two), got {replicates}")
+        batch = replicates if batch_size is None else int(batch_size)
+        if batch < 2:
+            raise SweepError(f"batch_size: expected at least 2, got {batch}")
+        if int(steps) < 1:
+            raise SweepError(f"steps: expected a positive integer, got {steps}")
+        return cls(agents=parse_agents(agents), replicates=replicates, batch_size=batch, steps=int(steps),
+                   seed=int(seed), policy=policy)
+
+    @property
+    def batches(self) -> int:
+        return math.ceil(self.replicates / self.batch_size)
+
+    def batch_replicates(self, b: int) -> int:
+        return min(self.batch_size, self.replicates - b * self.batch_size)
+
+    def units(self) -> list:
+        """Every unit of work ``(N, b)``, in table order."""
+        return [(N, b) for N in self.agents for b in range(self.batches)]
+
+
+def run_batch(model, policy, plan: SweepPlan, N: int, b: int, *, threads: int = 1) -> dict:
+    """Simulate one unit ``(N, b)`` with synchronous coupling; the per-replicate numbers it keeps."""
+    from ..engine import simulate
+
+    R = plan.batch_replicates(b)
+    res = simulate(model, policy, n_agents=N, replicates=R, steps=plan.steps, rng=point_seed(plan.seed, N, b),
+                   threads=threads, coupling=True, save_every=1)
+    if res.mean_paths is None:
+        raise SweepError(f"batch_size: {R} replicates x {plan.steps + 1} steps are too many to keep the mean paths; "
+                         f"give a smaller --batch-size")
+    # the limit mean m the twins saw, per replicate (random under common noise)
+    ell = gap_control_variate(model, policy, steps=plan.steps, mean_paths=res.mean_paths,
+                              limit_paths=res.limit_paths)
+    return {
+        "cost": res.cost, "twin_cost": res.twin_cost, "control_variate": ell, "gap_method": np.array(GAP_METHOD),
+        "chaos_T": res.chaos_T_replicates, "mean_T": res.mean_T,
+        "mean_avg": res.mean_avg, "mean_second": res.mean_second, "save_times": res.save_times,
+        "seed": np.array(res.seed),
+    }
+
+
+class ExactColumns:
+    """The exact columns of a sweep's rows, per N, computed once per N (and the limit once)."""
+
+    def __init__(self, model, policy, steps: int):
+        from ..exact import exact_cost
+
+        self.model, self.policy, self.steps = model, resolve_policy(model, policy), steps
+        self.limit_discrete = exact_cost(model, self.policy, n_agents=math.inf, steps=steps)
+        self.limit_continuous = exact_cost(model, self.policy, n_agents=math.inf)
+        self._cache = {}
+
+    def __call__(self, N: int) -> dict:
+        if N not in self._cache:
+            from ..exact import exact_cost, exploitability
+
+            disc = exact_cost(self.model, self.policy, n_agents=N, steps=self.steps)
+            cont = exact_cost(self.model, self.policy, n_agents=N).J_population
+            J_inf = self.limit_continuous.J_population
+            eps = (exploitability(self.model, self.policy, n_agents=N) if self.policy.name.startswith("mfg")
+                   else float("nan"))
+            self._cache[N] = {
+                "cost_exact_discrete": disc.J_population, "cost_exact_finite_n": cont, "cost_mean_field": J_inf,
+                "gap_exact": disc.J_population - self.limit_discrete.J_population,
+                "gap_exact_continuous": cont - J_inf,
+                "exploitability": eps, "mean_error_T_exact": float(disc.mean_error[-1]),
+            }
+        return self._cache[N]
+
+
+@dataclass(frozen=True)
+class PointPaths:
+    """Replicate averages of the empirical mean on the save grid of one N, beside ``eta``."""
+
+    N: int
+    replicates: int
+    save_times: np.ndarray
+    mean_avg: np.ndarray
+    mean_second: np.ndarray
+    eta: np.ndarray
+
+
+def summarize_point(N: int, batches: list, plan: SweepPlan, exact: ExactColumns, *, common_noise: bool):
+    """The table row of ``N`` from its batches (in batch order), and its mean paths."""
+    # batches written before the engine reported m had no control variate under common noise
+    old = "pathwise" if common_noise else GAP_METHOD
+    methods = {str(d["gap_method"]) if "gap_method" in d else old for d in batches}
+    cat = {k: np.concatenate([d[k] for d in batches]) for k in ("cost", "twin_cost", "control_variate", "chaos_T",
+                                                              "mean_T")}
+    ex = exact(N)
+    eta = exact.limit_discrete.eta
+    naive = cat["cost"] - cat["twin_cost"]
+    gap = naive - cat["control_variate"]
+    merr = np.sum((cat["mean_T"] - eta[-1]) ** 2, axis=1)
+    row = {
+        "N": N, "replicates": cat["cost"].size, "steps": plan.steps, "seed": plan.seed, "policy": plan.policy,
+        "cost_mean": float(np.mean(cat["cost"])), "cost_stderr": stderr(cat["cost"]),
+        "cost_exact_discrete": ex["cost_exact_discrete"], "cost_exact_finite_n": ex["cost_exact_finite_n"],
+        "cost_mean_field": ex["cost_mean_field"],
+        "gap_mean": float(np.mean(gap)), "gap_stderr": stderr(gap),
+        "gap_exact": ex["gap_exact"], "gap_exact_continuous": ex["gap_exact_continuous"],
+        "gap_naive_mean": float(np.mean(naive)), "gap_naive_stderr": stderr(naive),
+        "gap_method": "+".join(sorted(methods)),
+        "exploitability": ex["exploitability"],
+        "chaos": float(np.mean(cat["chaos_T"])), "chaos_stderr": stderr(cat["chaos_T"]),
+        "mean_error_T": float(np.mean(merr)), "mean_error_T_stderr": stderr(merr),
+        "mean_error_T_exact": ex["mean_error_T_exact"],
+    }
+    return row, pool_paths(N, batches, eta)
+
+
+def pool_paths(N: int, batches: list, eta) -> PointPaths:
+    """The replicate averages of N's batches pooled (weighted by their replicates)."""
+    R = np.array([d["cost"].size for d in batches], dtype=float)
+    return PointPaths(N=N, replicates=int(R.sum()), save_times=batches[0]["save_times"],
+                      mean_avg=sum(d["mean_avg"] * r for d, r in zip(batches, R)) / R.sum(),
+                      mean_second=sum(d["mean_second"] * r for d, r in zip(batches, R)) / R.sum(), eta=eta)
+
+
+def joint_gap_test(table, *, alpha: float = 0.05):
+    """Bonferroni joint test that every gap estimate agrees with the exact gap.
+
+    Each point passes if ``|gap_mean - gap_exact| <= z_{1 - alpha/(2m)} gap_stderr`` with
+    ``m`` points; the family-wise false-rejection probability is then at most ``alpha``.
+    Returns ``(passed, z_crit, z_scores)``.
+    """
+    m = len(table)
+    z_crit = z_quantile(1.0 - alpha / m)
+    z = (table["gap_mean"] - table["gap_exact"]) / table["gap_stderr"]
+    return bool(np.all(np.abs(z) <= z_crit)), z_crit, z.to_numpy()
+
+
+@dataclass(frozen=True, repr=False)
+class SweepResult:
+    """An N-sweep: one row per finished N (:data:`COLUMNS`), the mean paths per N, and the fits.
+
+    Attributes
+    ----------
+    table : pandas.DataFrame
+        The wide table, one row per N in plan order (what ``sweep.csv`` holds).
+    plan : SweepPlan
+    state_names : tuple of str
+    paths : dict
+        ``N -> PointPaths`` for every finished N.
+    level : float
+        Confidence level of the fits' intervals.
+    """
+
+    table: object
+    plan: SweepPlan
+    state_names: tuple
+    paths: dict = field(default_factory=dict)
+    level: float = 0.95
+
+    @property
+    def gap_fit(self):
+        """Weighted log-log fit of ``|gap| ~ c N^slope`` (None with fewer than 3 resolved points)."""
+        t = self.table
+        g, se = t["gap_mean"].to_numpy(), t["gap_stderr"].to_numpy()
+        if len(t) < 3 or not np.all(np.abs(g) > z_quantile(self.level) * se):
+            return None
+        return fit_power_law(t["N"].to_numpy(dtype=float), g, se, level=self.level)
+
+    @property
+    def exploitability_fit(self):
+        """Log-log least-squares fit of the exact ``eps_N`` (None for fewer than 3 positive values)."""
+        t = self.table
+        eps = t["exploitability"].to_numpy(dtype=float)
+        ok = np.isfinite(eps) & (eps > 0)
+        if ok.sum() < 3:
+            return None
+        return fit_power_law(t["N"].to_numpy(dtype=float)[ok], eps[ok], level=self.level)
+
+    def joint_gap_test(self, alpha: float = 0.05):
+        return joint_gap_test(self.table, alpha=alpha)
+
+    def to_pandas(self):
+        """Long format (:mod:`beamswarm.tables`) with the key column ``N`` first: per N every numeric
+        column of the table as a scalar quantity, and the mean paths (``mean``, ``eta``) over time."""
+        import pandas as pd
+
+        frames = []
+        numeric = [c for c in COLUMNS if c not in ("N", "policy", "gap_method")]
+        for _, row in self.table.iterrows():
+            N = int(row["N"])
+            t = LongTable().scalars({c: row[c] for c in numeric})
+            p = self.paths.get(N)
+            if p is not None:
+                t.series("mean", p.save_times, p.mean_avg, self.state_names)
+                t.series("eta", p.save_times, p.eta, self.state_names)
+            f = t.frame()
+            f.insert(0, "N", N)
+            frames.append(f)
+        df = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=["N", "quantity", "component",
+                                                                                       "time", "replicate", "value"])
+        df.attrs.update(kind="sweep", policy=self.plan.policy, steps=self.plan.steps, seed=self.plan.seed)
+        return df
+
+    def plot(self):
+        """The sweep figures (:func:`beamswarm.plotting.plot_sweep`): ``{name: Figure}``."""
+        from ..plotting import plot_sweep
+
+        return plot_sweep(self)
+
+    def __repr__(self) -> str:
+        return (f"SweepResult(policy={self.plan.policy!r}, N={list(self.table['N'])}, "
+                f"replicates={self.plan.replicates}, steps={self.plan.steps}, seed={self.plan.seed})")
+
+
+def assemble(model, plan: SweepPlan, exact: ExactColumns, batches_of) -> SweepResult:
+    """The result from the finished batches: ``batches_of(N)`` gives N's batches in order, or None."""
+    import pandas as pd
+
+    rows, paths = [], {}
+    for N in sorted(plan.agents):
+        batches = batches_of(N)
+        if batches is None:
+            continue
+        row, p = summarize_point(N, batches, plan, exact, common_noise=model.has_common_noise)
+        rows.append(row)
+        paths[N] = p
+    return SweepResult(table=pd.DataFrame(rows, columns=COLUMNS), plan=plan, state_names=tuple(model.state_names),
+                       paths=paths)
+
+
+def sweep(model, policy="mfg", *, n_agents, replicates, steps=None, seed=0, batch_size=None, threads=1,
+          progress=None) -> SweepResult:
+    """Run an N-sweep in this process (nothing is written; see :func:`beamswarm.sweep.run_sweep`).
+
+    Parameters
+    ----------
+    model : LQModel
+    policy : str
+        A mean field policy name (:data:`beamswarm.policy.POLICIES`).
+    n_agents : iterable of int or str
+        Agent counts, e.g. ``[2, 5, 10]`` or ``"2,5,10"``.
+    replicates : int
+        Replicates per N (``>= 2``).
+    steps : int, optional
+        Euler steps (default :data:`beamswarm.defaults.SIMULATION_STEPS`).
+    seed : int
+        Base seed; batch ``b`` of ``N`` runs with :func:`point_seed` ``(seed, N, b)``.
+    batch_size : int, optional
+        Replicates per unit of work (default: all of them).
+    threads : int
+        Engine threads (results do not depend on it).
+    progress : bool, optional
+        Progress bar over units; default: only when stderr is a terminal.
+    """
+    from ..defaults import simulation_steps
+
+    plan = SweepPlan.make(agents=n_agents, replicates=replicates, steps=simulation_steps(steps), seed=seed,
+                          policy=policy, batch_size=batch_size)
+    pol = resolve_policy(model, policy)
+    exact = ExactColumns(model, pol, plan.steps)
+    done = {}
+    with progress_bar(len(plan.units()), progress) as bar:
+        for N, b in plan.units():
+            bar.set_postfix_str(f"N={N} batch {b + 1}/{plan.batches}")
+            done[(N, b)] = run_batch(model, pol, plan, N, b, threads=threads)
+            bar.update(1)
+    return assemble(model, plan, exact, lambda N: [done[(N, b)] for b in range(plan.batches)])
+
+
+def progress_bar(total: int, show=None):
+    """A tqdm bar over units of work, shown on a terminal (or when ``show`` is True)."""
+    import sys
+
+    from tqdm.auto import tqdm
+
+    show = sys.stderr.isatty() if show is None else bool(show)
+    return tqdm(total=total, disable=not show, desc="sweep", unit="batch")
+
+
+__all__ = ["sweep", "SweepResult", "SweepPlan", "SweepError", "PointPaths", "COLUMNS", "GAP_METHOD", "point_seed",
+           "parse_agents", "run_batch", "ExactColumns", "summarize_point", "pool_paths", "assemble", "joint_gap_test"]

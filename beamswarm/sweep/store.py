@@ -1,0 +1,391 @@
+"""The sweep store: a folder that keeps every finished batch of a sweep, resumable and safe.
+
+Layout of ``OUT``::
+
+    sweep.json        the settings (plan, policy, the model's fingerprint)
+    model.json        the model the sweep ran, exactly (what ``beamswarm plot`` uses)
+    scenario.toml     a copy of the scenario file's text, when the sweep ran from one
+    points/N<N>_b<b>.npz   one finished unit of work: its per-replicate arrays and its metadata
+    sweep.csv         the table, one row per N whose batches are all finished
+    .lock             held (flock) by the one process writing to OUT
+
+A store is a small database:
+
+* **one writer**: a second process that opens the same ``OUT`` is refused in one line naming
+  the holder (pid, host, start time); the lock is the kernel's (``flock``), so it is released
+  when its process dies, whatever the cause;
+* **atomic writes**: every file is written under a unique temporary name in its folder,
+  flushed to disk (``fsync``) and renamed over the final name, so a reader sees the old file or
+  the new one, never a part; stray temporary files (a killed writer's) are ignored;
+* **checked reads**: each batch records its own metadata (model fingerprint, policy, seed,
+  N, batch, replicates, steps); a batch whose metadata disagrees with the sweep is refused, one
+  that cannot be read is recomputed with a one-line warning;
+* **nothing dropped**: the table lists every finished point of the folder, whatever
+  ``agents`` list the latest run was given.
+
+Floats in ``sweep.csv`` have 17 significant digits, so pandas reads them back bit for bit;
+rerunning the same command resumes and ends with exactly the table of an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import datetime
+import hashlib
+import json
+import os
+import socket
+import sys
+import tempfile
+import time
+import warnings
+from dataclasses import asdict, fields
+from pathlib import Path
+
+import numpy as np
+
+from .core import BATCH_KEYS, COLUMNS, ExactColumns, SweepError, SweepPlan, assemble, progress_bar, run_batch
+
+FORMAT = 2
+FLOAT_FORMAT = "%.17g"
+_MODEL_ARRAYS = ("A", "B", "Gamma", "D", "D0", "Q", "Qbar", "Q_T", "Qbar_T", "R", "S", "S_T", "x0", "Sigma0", "C")
+
+
+class SweepWarning(UserWarning):
+    """A batch file could not be read and is computed again."""
+
+
+# ------------------------------------------------------------------ the model, exactly
+def model_to_json(model) -> dict:
+    """The model's fields as JSON values; floats round-trip exactly (``repr``)."""
+    out = {}
+    for f in fields(model):
+        v = getattr(model, f.name)
+        out[f.name] = np.asarray(v).tolist() if isinstance(v, np.ndarray) else (list(v) if isinstance(v, tuple) else v)
+    return out
+
+
+def model_from_json(data: dict):
+    from ..model import LQModel
+
+    kw = dict(data)
+    for key in ("shared", "state_names"):
+        kw[key] = tuple(kw.get(key, ()))
+    for key in _MODEL_ARRAYS:
+        kw[key] = np.asarray(kw[key], dtype=float)
+    return LQModel(**kw)
+
+
+def model_fingerprint(model) -> str:
+    """SHA-256 of the model's parameters (array bytes and labels): equal models, equal fingerprints."""
+    h = hashlib.sha256()
+    for f in fields(model):
+        v = getattr(model, f.name)
+        h.update(f.name.encode())
+        if isinstance(v, np.ndarray):
+            a = np.ascontiguousarray(v, dtype=float)
+            h.update(repr(a.shape).encode())
+            h.update(a.tobytes())
+        else:
+            h.update(repr(v).encode())
+    return h.hexdigest()
+
+
+# ------------------------------------------------------------------ files
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` through a unique temporary file, fsync, and an atomic rename."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+    _fsync_dir(path.parent)
+
+
+def _fsync_dir(folder: Path) -> None:
+    try:
+        fd = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def batch_path(out: Path, N: int, b: int) -> Path:
+    return Path(out) / "points" / f"N{N:07d}_b{b:04d}.npz"
+
+
+class Store:
+    """An open sweep folder, locked for writing (use as a context manager)."""
+
+    def __init__(self, out, *, write: bool = True):
+        self.out = Path(out)
+        self.write = write
+        self._lock = None
+
+    # -- locking
+    def __enter__(self):
+        if self.write:
+            self._acquire()
+        return self
+
+    def __exit__(self, *exc):
+        self._release()
+
+    def _acquire(self):
+        import fcntl
+
+        _prepare_folder(self.out)
+        path = self.out / ".lock"
+        try:
+            fh = open(path, "a+")
+        except OSError as exc:
+            raise SweepError(f"--out {self.out}: cannot create its lock file ({exc.strerror})") from None
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            fh.seek(0)
+            holder = fh.read().strip() or "another process"
+            fh.close()
+            raise SweepError(f"--out {self.out} is in use by another sweep ({holder}); wait for it to finish "
+                             f"or give another --out") from None
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"pid {os.getpid()} on {socket.gethostname()} since "
+                 f"{datetime.datetime.now().isoformat(timespec='seconds')}")
+        fh.flush()
+        self._lock = fh
+
+    def _release(self):
+        if self._lock is not None:
+            import fcntl
+
+            fcntl.flock(self._lock, fcntl.LOCK_UN)
+            self._lock.close()
+            self._lock = None
+
+    # -- the manifest
+    def check_manifest(self, manifest: dict) -> dict:
+        """Compare with ``sweep.json`` (if any): same settings required; returns the merged manifest."""
+        path = self.out / "sweep.json"
+        theirs = read_manifest(self.out) if path.exists() else None
+        mine = dict(manifest)
+        if theirs is not None:
+            keys = [k for k in mine if k not in ("agents", "scenario") and theirs.get(k) != mine[k]]
+            if keys:
+                diff = ", ".join(f"{k}: {theirs.get(k)!r} != {mine[k]!r}" for k in keys)
+                raise SweepError(f"{self.out} holds a sweep with other settings ({diff}); use another --out folder")
+            mine["agents"] = sorted(set(theirs.get("agents", [])) | set(mine["agents"]))
+        return mine
+
+    def write_text(self, name: str, text: str) -> None:
+        atomic_write_bytes(self.out / name, text.encode())
+
+    # -- batches
+    def load_batch(self, N: int, b: int, expect: dict):
+        """The batch's arrays, or None if it is missing or unreadable (then with a warning)."""
+        path = batch_path(self.out, N, b)
+        if not path.exists():
+            return None
+        if not path.is_file():
+            raise SweepError(f"{path}: expected a batch file, found a folder or other non-file")
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                data = {k: z[k] for k in z.files}
+            meta = json.loads(str(data.pop("meta")))
+            missing = [k for k in BATCH_KEYS if k not in data and k != "gap_method"]
+            if missing:
+                raise KeyError(f"no {', '.join(missing)}")
+        except Exception as exc:  # a truncated, empty or foreign file: recompute it
+            reason = f"{type(exc).__name__}: {exc}".strip().rstrip(":")
+            warnings.warn(f"batch file {path} is unreadable ({reason}); computing it again", SweepWarning,
+                          stacklevel=2)
+            return None
+        wrong = [k for k in expect if meta.get(k) != expect[k]]
+        if wrong:
+            diff = ", ".join(f"{k} {meta.get(k)!r} (this sweep: {expect[k]!r})" for k in wrong)
+            raise SweepError(f"{path} was made with other settings: {diff}; give another --out folder")
+        return data
+
+    def save_batch(self, N: int, b: int, data: dict, meta: dict) -> None:
+        import io
+
+        buf = io.BytesIO()
+        np.savez(buf, meta=np.array(json.dumps(meta, sort_keys=True)), **data)
+        atomic_write_bytes(batch_path(self.out, N, b), buf.getvalue())
+
+    def write_table(self, table) -> None:
+        self.write_text("sweep.csv", table.to_csv(index=False, float_format=FLOAT_FORMAT))
+
+
+def _prepare_folder(out: Path) -> None:
+    """Create ``OUT`` and ``OUT/points``, or say in one line why not."""
+    for folder in (out, out / "points"):
+        if folder.exists() and not folder.is_dir():
+            raise SweepError(f"--out {out}: {folder} exists and is not a folder")
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise SweepError(f"--out {out}: cannot create {folder} ({exc.strerror})") from None
+    if not os.access(out, os.W_OK) or not os.access(out / "points", os.W_OK):
+        raise SweepError(f"--out {out}: the folder is not writable")
+
+
+def read_manifest(out) -> dict:
+    path = Path(out) / "sweep.json"
+    if not path.is_file():
+        raise SweepError(f"{out} is not a sweep folder (no sweep.json)")
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as exc:
+        raise SweepError(f"{path} is unreadable ({exc}); it is not a sweep folder written by beamswarm") from None
+    if not isinstance(data, dict) or "policy" not in data or "steps" not in data:
+        raise SweepError(f"{path}: expected a JSON object with the sweep's settings, got {type(data).__name__}")
+    return data
+
+
+def _batch_meta(plan: SweepPlan, fingerprint: str, N: int, b: int) -> dict:
+    return {"model_sha256": fingerprint, "policy": plan.policy, "seed": plan.seed, "N": N, "batch": b,
+            "replicates": plan.batch_replicates(b), "steps": plan.steps}
+
+
+def run_sweep(model, *, n_agents, replicates, out, policy="mfg", steps=None, seed=0, batch_size=None, threads=1,
+              scenario_text=None, scenario_path=None, progress=None, _after_batch=None):
+    """Run (or resume) an N-sweep into the folder ``out``; returns its :class:`SweepResult`.
+
+    The same as :func:`beamswarm.sweep.sweep`, with every finished batch written to
+    ``out/points`` as it arrives and the table ``out/sweep.csv`` rebuilt after each one;
+    rerunning resumes. ``scenario_text`` (and ``scenario_path``) record where the model came
+    from. Every setting is validated before anything is created.
+    """
+    from ..defaults import simulation_steps
+    from ..policy import resolve_policy
+
+    plan = SweepPlan.make(agents=n_agents, replicates=replicates, steps=simulation_steps(steps), seed=seed,
+                          policy=policy, batch_size=batch_size)
+    if plan.seed < 0:
+        raise SweepError(f"seed: expected a non-negative integer, got {plan.seed}")
+    pol = resolve_policy(model, policy)
+    fingerprint = model_fingerprint(model)
+    manifest = {"format": FORMAT, "model_sha256": fingerprint, "scenario": None if scenario_path is None else
+                str(scenario_path), **{k: v for k, v in asdict(plan).items()}}
+    manifest["agents"] = list(plan.agents)
+    with Store(out) as store:
+        manifest = store.check_manifest(manifest)
+        store.write_text("model.json", json.dumps(model_to_json(model)))
+        if scenario_text is not None:
+            store.write_text("scenario.toml", scenario_text)
+        store.write_text("sweep.json", json.dumps(manifest, indent=2))
+        every = SweepPlan.make(agents=manifest["agents"], replicates=plan.replicates, steps=plan.steps,
+                               seed=plan.seed, policy=plan.policy, batch_size=plan.batch_size)
+        exact = ExactColumns(model, pol, plan.steps)
+        loaded = {}
+        for N, b in every.units():
+            data = store.load_batch(N, b, _batch_meta(every, fingerprint, N, b))
+            if data is not None:
+                loaded[(N, b)] = data
+
+        def batches_of(N):
+            got = [loaded.get((N, b)) for b in range(every.batches)]
+            return None if any(d is None for d in got) else got
+
+        result = assemble(model, every, exact, batches_of)
+        store.write_table(result.table)
+        work = [(N, b) for N, b in plan.units() if (N, b) not in loaded]
+        with progress_bar(len(work), progress) as bar:
+            for N, b in work:
+                bar.set_postfix_str(f"N={N} batch {b + 1}/{plan.batches}")
+                t0 = time.perf_counter()
+                data = run_batch(model, pol, plan, N, b, threads=threads)
+                data["wall_time"] = np.array(time.perf_counter() - t0)
+                store.save_batch(N, b, data, _batch_meta(plan, fingerprint, N, b))
+                loaded[(N, b)] = data
+                result = assemble(model, every, exact, batches_of)
+                store.write_table(result.table)
+                bar.update(1)
+                if _after_batch is not None:
+                    _after_batch(N, b)
+    return result
+
+
+def load_sweep(out):
+    """The table of a sweep folder as a DataFrame (checked: the sweep's columns, in order)."""
+    import pandas as pd
+
+    path = Path(out) / "sweep.csv"
+    if not path.is_file():
+        raise SweepError(f"no sweep table in {out} (expected {path})")
+    try:
+        table = pd.read_csv(path)
+    except (OSError, ValueError) as exc:
+        raise SweepError(f"{path} is unreadable ({exc})") from None
+    if list(table.columns) != COLUMNS:
+        raise SweepError(f"{path}: expected the sweep columns {', '.join(COLUMNS[:3])}, ..., got "
+                         f"{', '.join(map(str, table.columns[:5]))}{', ...' if len(table.columns) > 5 else ''}")
+    return table
+
+
+def open_sweep(out):
+    """A finished or partial sweep folder as a :class:`SweepResult` (the table from ``sweep.csv``,
+    the mean paths of the smallest N from its batches, ``eta`` from the stored model)."""
+    from ..policy import resolve_policy
+    from .core import SweepResult, pool_paths
+
+    out = Path(out)
+    manifest = read_manifest(out)
+    table = load_sweep(out)
+    try:
+        model = model_from_json(json.loads((out / "model.json").read_text()))
+    except (OSError, ValueError, TypeError, KeyError) as exc:
+        raise SweepError(f"{out}/model.json is missing or unreadable ({exc}); it holds the model the sweep ran") \
+            from None
+    if model_fingerprint(model) != manifest.get("model_sha256"):
+        raise SweepError(f"{out}/model.json does not match the fingerprint in sweep.json: the folder was altered")
+    plan = SweepPlan.make(agents=manifest["agents"], replicates=manifest["replicates"], steps=manifest["steps"],
+                          seed=manifest["seed"], policy=manifest["policy"], batch_size=manifest["batch_size"])
+    paths = {}
+    if len(table):
+        from ..exact import exact_cost
+
+        N = int(table["N"].min())   # the smallest N shows the fluctuations best
+        store = Store(out, write=False)
+        batches = [store.load_batch(N, b, _batch_meta(plan, manifest["model_sha256"], N, b))
+                   for b in range(plan.batches)]
+        if all(d is not None for d in batches):
+            eta = exact_cost(model, resolve_policy(model, plan.policy), n_agents=float("inf"), steps=plan.steps).eta
+            paths[N] = pool_paths(N, batches, eta)
+    return SweepResult(table=table, plan=plan, state_names=tuple(model.state_names), paths=paths)
+
+
+def write_figures(result, out, *, prefix: str = "") -> list:
+    """Save the figures of ``result`` as PNGs in ``out``; returns their paths."""
+    from ..plotting import plot_sweep
+
+    out = Path(out)
+    if not out.is_dir() or not os.access(out, os.W_OK):
+        raise SweepError(f"{out}: not a writable folder for the figures")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    for name, fig in plot_sweep(result).items():
+        path = out / f"{prefix}{name}.png"
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+__all__ = ["run_sweep", "load_sweep", "open_sweep", "write_figures", "Store", "SweepWarning", "model_fingerprint",
+           "model_to_json", "model_from_json", "atomic_write_bytes", "batch_path", "FLOAT_FORMAT"]
