@@ -142,50 +142,28 @@ class SimulationResult:
         return self.n_agents * self.replicates * self.steps
 
     def to_pandas(self):
-        """Long-format table: columns ``quantity, replicate, time, component, value``.
+        """Long format (:mod:`beamswarm.tables`): save-grid averages over replicates (``mean``,
+        ``theta``, ``theta_sq``, ``power``, ``chaos``) with ``replicate`` missing; per-replicate
+        values (``cost``, ``cost_agent0``, ``mean_T``, ``twin_cost``, ``chaos_T``) at ``time = T``."""
+        from ..tables import LongTable, output_names
 
-        Save-grid averages have ``replicate`` missing; per-replicate scalars (``cost``,
-        ``cost_agent0``, ``twin_cost``, ``chaos_T``, ``mean_T``) have ``time = T``.
-        """
-        import pandas as pd
-
-        frames = []
-
-        def grid(quantity, values, components):
-            values = np.asarray(values).reshape(self.save_times.size, -1)
-            S, c = values.shape
-            frames.append(pd.DataFrame({
-                "quantity": quantity,
-                "replicate": pd.array([pd.NA] * (S * c), dtype="Int64"),
-                "time": np.repeat(self.save_times, c),
-                "component": np.tile(np.asarray(components, dtype=object), S),
-                "value": values.ravel(),
-            }))
-
-        def per_replicate(quantity, values, components=("",)):
-            values = np.asarray(values).reshape(self.replicates, -1)
-            R, c = values.shape
-            frames.append(pd.DataFrame({
-                "quantity": quantity,
-                "replicate": pd.array(np.repeat(np.arange(R) + self.replicate_offset, c), dtype="Int64"),
-                "time": self.T,
-                "component": np.tile(np.asarray(components, dtype=object), R),
-                "value": values.ravel(),
-            }))
-
-        grid("mean", self.mean_avg, self.state_names)
-        grid("theta", self.theta_mean, [f"theta{j + 1}" for j in range(self.theta_mean.shape[1])])
-        grid("theta_sq", self.theta_sq_mean, [""])
-        grid("power", self.power_mean, [""])
+        t = LongTable()
+        times = self.save_times
+        t.series("mean", times, self.mean_avg, self.state_names)
+        t.series("theta", times, self.theta_mean, output_names(self.theta_mean.shape[1]))
+        t.series("theta_sq", times, self.theta_sq_mean)
+        t.series("power", times, self.power_mean)
         if self.chaos is not None:
-            grid("chaos", self.chaos, [""])
-        per_replicate("cost", self.cost)
-        per_replicate("cost_agent0", self.cost_agent0)
-        per_replicate("mean_T", self.mean_T, self.state_names)
+            t.series("chaos", times, self.chaos)
+        off = self.replicate_offset
+        t.per_replicate("cost", self.cost, time=self.T, offset=off)
+        t.per_replicate("cost_agent0", self.cost_agent0, time=self.T, offset=off)
+        t.per_replicate("mean_T", self.mean_T, time=self.T, components=self.state_names, offset=off)
         if self.twin_cost is not None:
-            per_replicate("twin_cost", self.twin_cost)
-            per_replicate("chaos_T", self.chaos_T_replicates)
-        return pd.concat(frames, ignore_index=True)
+            t.per_replicate("twin_cost", self.twin_cost, time=self.T, offset=off)
+            t.per_replicate("chaos_T", self.chaos_T_replicates, time=self.T, offset=off)
+        return t.frame(kind="simulation", policy=self.policy, deviator=self.deviator, n_agents=self.n_agents,
+                       replicates=self.replicates, steps=self.steps, seed=self.seed)
 
     def plot(self, ax=None):
         """The empirical mean over time with its spread (:func:`beamswarm.plotting.plot_simulation`)."""

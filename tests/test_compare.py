@@ -1,0 +1,106 @@
+"""compare(): Monte Carlo beside the exact theory, as one typed result.
+
+Statistical checks: each comparison is a joint Bonferroni test at family level ``ALPHA``; the
+module runs four of them at fixed seeds, so a correct engine and theory fail it with
+probability at most ``4 * ALPHA``. The power check derives its bias from the standard error.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from beamswarm import compare
+from beamswarm.compare import BEST_RESPONSE, Check
+from beamswarm.engine import simulate
+from beamswarm.errors import ModelError
+from beamswarm.exact import exact_cost
+from beamswarm.stats import z_quantile
+from beamswarm.tables import LONG_COLUMNS
+from conftest import paper_model
+
+ALPHA = 0.01
+
+
+@pytest.fixture(scope="module")
+def paper_cmp():
+    return compare(paper_model(), "mfg", n_agents=5, replicates=300, steps=40, rng=21, alpha=ALPHA)
+
+
+def test_numbers_are_those_of_the_engine_and_the_theory(paper_cmp):
+    """The assembly adds nothing of its own: the same seed gives the engine's numbers, and the exact
+    values are exact_cost's at the run's dt and in continuous time."""
+    md = paper_model()
+    res = simulate(md, "mfg", n_agents=5, replicates=300, steps=40, rng=21)
+    d = paper_cmp.to_dict()
+    assert d["cost_mean"] == res.cost_mean and d["cost_stderr"] == res.cost_stderr
+    assert d["cost_exact_discrete"] == exact_cost(md, "mfg", n_agents=5, steps=40).J_population
+    assert d["cost_exact_finite_n"] == exact_cost(md, "mfg", n_agents=5).J_population
+    assert d["cost_limit"] == exact_cost(md, "mfg", n_agents=math.inf).J_population
+    assert d["exploitability"] > 0 and d["exploitability_discrete"] > 0
+
+
+def test_joint_verdict_and_p_values(paper_cmp):
+    cmp = paper_cmp
+    labels = [c.label for c in cmp.checks]
+    names = cmp.state_names
+    assert labels == ["cost", f"mean_T[{names[0]}]", f"mean_T[{names[1]}]", "theta_sq_T", "power_T"]
+    assert cmp.level == ALPHA / len(cmp.checks)
+    for c in cmp.checks:
+        assert c.z == pytest.approx((c.estimate - c.exact) / c.stderr, rel=1e-15)
+        # two-sided normal p-value: |z| is exactly the quantile of 1 - p
+        assert abs(c.z) == pytest.approx(z_quantile(1.0 - c.p_value), rel=1e-9)
+    assert cmp.consistent, f"seed 21: {[(c.label, round(c.z, 2)) for c in cmp.checks]}"
+    assert all(cmp.status(c) == "consistent" for c in cmp.checks)
+    assert "consistent at family level 0.01" in cmp.summary()
+
+
+def test_a_biased_exact_value_is_rejected(paper_cmp):
+    """Power: an exact value off by 6 standard errors is rejected at the Bonferroni level with
+    probability 1 - Phi(z_crit - 6) > 0.99 (z_crit = 3.29 for 5 checks at 0.01)."""
+    res = paper_cmp.simulation
+    good = paper_cmp.check("cost")
+    biased = Check.of("cost", res.cost, good.exact + 6.0 * good.stderr)
+    assert biased.p_value < paper_cmp.level, f"seed 21: z = {biased.z:.2f}"
+
+
+def test_long_table(paper_cmp):
+    df = paper_cmp.to_pandas()
+    assert tuple(df.columns) == LONG_COLUMNS
+    first = paper_cmp.state_names[0]
+    row = df[(df.quantity == "mean_T_exact") & (df.component == first)]
+    assert row["value"].item() == paper_cmp.check("mean_T", first).exact
+    assert set(df[df.quantity == "mean"].component) == set(paper_cmp.state_names)
+    assert df.attrs["kind"] == "comparison" and df.attrs["n_agents"] == 5
+
+
+def test_best_response_deviator():
+    """Agent 0 plays its exact Euler best response: its cost is checked, eps at dt is the best response's."""
+    cmp = compare(paper_model(), "mfg", n_agents=5, replicates=300, steps=40, rng=22, deviator=BEST_RESPONSE)
+    assert cmp.label == BEST_RESPONSE and cmp.simulation.deviator.startswith("best-response")
+    assert cmp.reference.exploitability_discrete == cmp.reference.best_response.epsilon
+    c = cmp.check("cost_agent0")
+    assert c.exact == cmp.reference.discrete.J_agent0
+    assert cmp.consistent, f"seed 22: {[(c.label, round(c.z, 2)) for c in cmp.checks]}"
+
+
+@pytest.mark.parametrize("shared,policy,seed", [(False, "mfg", 23), (True, "mfg-feedback", 24)])
+def test_coupled_gap_against_the_exact_gap(shared, policy, seed):
+    """With coupling the pathwise cost gap is checked against J^N - J^inf at dt (own and shared LoS)."""
+    cmp = compare(paper_model(shared=shared), policy, n_agents=4, replicates=300, steps=30, rng=seed, coupling=True)
+    gap = cmp.check("cost_gap")
+    assert gap.exact == cmp.reference.gap
+    assert cmp.consistent, f"seed {seed}: {[(c.label, round(c.z, 2)) for c in cmp.checks]}"
+
+
+def test_bad_settings():
+    with pytest.raises(ModelError, match="alpha"):
+        compare(paper_model(), n_agents=3, replicates=4, steps=5, alpha=1.5)
+    with pytest.raises(ModelError, match="replicates"):
+        compare(paper_model(), n_agents=3, replicates=1, steps=5)
+
+
+def test_plot(paper_cmp):
+    ax = paper_cmp.plot()
+    assert "consistent" in ax.get_title()
+    np.testing.assert_array_equal(ax.lines[0].get_xdata(), paper_cmp.simulation.save_times)
