@@ -38,12 +38,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
-from scipy import integrate, stats  # noqa: E402
+from scipy import stats  # noqa: E402
 
 from beamswarm import POLICIES, build_policy, load_scenario  # noqa: E402
 from beamswarm.engine import simulate  # noqa: E402
 from beamswarm.exact import exact_cost, exploitability  # noqa: E402
-from beamswarm.exact.quadratic_forms import gaussian_quadratic_tail  # noqa: E402
+from beamswarm.link import (exact_link_values, mean_estimate, monte_carlo_link_values,  # noqa: E402
+                            outage_threshold, time_average, z_score)
 
 DEFAULT_POLICIES = "mfg,mfg-feedback,mfc,mfc-feedback"
 #: (deterministic-offset policy, measured-mean policy) pairs compared pathwise.
@@ -62,114 +63,6 @@ def quantity_labels(unit: str, tau: float) -> dict:
         "power_T": "mean power factor at T, E exp(-2|theta_T|^2/div^2)",
         "power_avg": "mean power factor over [0,T], (1/T) int E exp(-2|theta|^2/div^2) dt",
         "outage_T": f"P(power factor at T < {tau:g})",
-    }
-
-
-# ------------------------------------------------------------------ Monte Carlo estimates
-@dataclass(frozen=True)
-class Estimate:
-    """A Monte Carlo estimate ``f(mean_r v_r)`` with its per-replicate linearisation.
-
-    ``influence[r] = f'(vbar) (v_r - vbar)`` (delta method), so differences of estimates
-    from the same random numbers have ``influence_a - influence_b`` and
-    ``stderr = std(influence, ddof=1) / sqrt(R)``.
-    """
-
-    value: float
-    influence: np.ndarray
-
-    @property
-    def stderr(self) -> float:
-        n = self.influence.size
-        return float(np.std(self.influence, ddof=1) / math.sqrt(n)) if n > 1 else float("nan")
-
-    def __sub__(self, other: "Estimate") -> "Estimate":
-        return Estimate(self.value - other.value, self.influence - other.influence)
-
-
-def mean_estimate(v) -> Estimate:
-    v = np.asarray(v, dtype=float)
-    m = float(np.mean(v))
-    return Estimate(m, v - m)
-
-
-def rms_estimate(msq) -> Estimate:
-    """``sqrt(mean_r msq_r)``; the delta-method bias ``O(1/R)`` is far below the error bar."""
-    e = mean_estimate(msq)
-    root = math.sqrt(e.value)
-    return Estimate(root, e.influence / (2.0 * root) if root > 0 else 0.0 * e.influence)
-
-
-def time_average(times, values):
-    """``(1/T) int_0^T values dt`` by the trapezoid rule on the Euler grid (last axis)."""
-    return integrate.trapezoid(values, times, axis=-1) / (times[-1] - times[0])
-
-
-def outage_threshold(divergence: float, tau: float) -> float:
-    """``c`` with ``exp(-2c/divergence^2) = tau``: ``power < tau  <=>  |theta|^2 > c``."""
-    return -divergence ** 2 * math.log(tau) / 2.0
-
-
-def mc_estimates(model, res, c) -> dict:
-    """Per-replicate Monte Carlo estimates of the study's quantities from one run."""
-    if res.theta_sq_paths is None or res.power_paths is None or res.final_states is None:
-        raise RuntimeError("the run kept no per-replicate paths; use fewer replicates or steps")
-    t = res.save_times
-    theta_T = res.final_states @ model.C.T                       # (R, N, p)
-    outage = np.mean(np.sum(theta_T ** 2, axis=-1) > c, axis=1)  # per-replicate fraction of agents
-    return {
-        "cost": mean_estimate(res.cost),
-        "rms_T": rms_estimate(res.theta_sq_paths[:, -1]),
-        "rms_avg": rms_estimate(time_average(t, res.theta_sq_paths)),
-        "power_T": mean_estimate(res.power_paths[:, -1]),
-        "power_avg": mean_estimate(time_average(t, res.power_paths)),
-        "outage_T": mean_estimate(outage),
-    }
-
-
-# ------------------------------------------------------------------ exact values
-def theta_laws(model, ex, index=-1):
-    """Gaussian laws ``(weight, mean, cov)`` of one agent's ``theta = C x`` at ``ex.times[index]``.
-
-    Agent 0 has ``x^0 = xi[:n]``; any other agent ``x^i = xbar^{-0} + y^i`` with ``y^i``
-    independent of ``xi`` (docs/finite_n.md, section 1). Weights ``1/N`` and ``1 - 1/N``.
-    """
-    n, C = model.n, model.C
-    mu, P, Y = ex.xi_mean[index], ex.xi_cov[index], ex.deviation_cov[index]
-    w0 = 0.0 if math.isinf(ex.n_agents) else 1.0 / ex.n_agents
-    return [
-        (w0, C @ mu[:n], C @ P[:n, :n] @ C.T),
-        (1.0 - w0, C @ mu[n:], C @ (P[n:, n:] + Y) @ C.T),
-    ]
-
-
-def exact_outage(model, ex, c, index=-1):
-    """``P(|theta|^2 > c)`` for a randomly chosen agent, and its quadrature error."""
-    laws = theta_laws(model, ex, index)
-    msq = sum(w * (mu @ mu + np.trace(S)) for w, mu, S in laws)
-    if not np.isclose(msq, ex.theta_msq[index], rtol=1e-9, atol=1e-12):
-        raise AssertionError(f"theta law does not reproduce E|theta|^2: {msq!r} vs {ex.theta_msq[index]!r}")
-    (_, mu0, S0), (_, mu1, S1) = laws
-    first = gaussian_quadratic_tail(mu0, S0, c)
-    same = np.allclose(mu0, mu1, rtol=1e-13, atol=0) and np.allclose(S0, S1, rtol=1e-13, atol=0)
-    tails = [first, first if same else gaussian_quadratic_tail(mu1, S1, c)]   # no deviator: exchangeable
-    if not all(t.success for t in tails):
-        raise AssertionError("Imhof quadrature: " + "; ".join(t.message for t in tails))
-    return (sum(w * t.probability for (w, _, _), t in zip(laws, tails)),
-            sum(w * t.abserr for (w, _, _), t in zip(laws, tails)))
-
-
-def exact_values(model, ex, c):
-    """``(quadrature error of the outage, {quantity: exact value})`` from exact moments."""
-    t = ex.times
-    prob, err = exact_outage(model, ex, c)
-    return err, {
-        "cost": ex.J_population,
-        "rms_T": math.sqrt(ex.theta_msq[-1]),
-        "rms_avg": math.sqrt(time_average(t, ex.theta_msq)),
-        "power_T": float(ex.attenuation[-1]),
-        "power_avg": float(time_average(t, ex.attenuation)),
-        "outage_T": prob,
     }
 
 
@@ -237,10 +130,10 @@ def run_study(scenario, *, policies=tuple(DEFAULT_POLICIES.split(",")), n_agents
         if not np.allclose(runs[pol].save_times, exact[pol].times, rtol=0, atol=1e-12 * model.T):
             raise AssertionError("save grid and Euler grid differ")
         exact_c[pol] = exact_cost(model, pol, n_agents=n_agents, times=exact[pol].times)
-        mc[pol] = mc_estimates(model, runs[pol], c)
-        err_d, exv[pol] = exact_values(model, exact[pol], c)
-        err_c, exc[pol] = exact_values(model, exact_c[pol], c)
-        quad_err = max(quad_err, err_d, err_c)
+        mc[pol] = {"cost": mean_estimate(runs[pol].cost), **monte_carlo_link_values(model, runs[pol], tau=tau)}
+        (exv[pol], out_d), (exc[pol], out_c) = (exact_link_values(model, e[pol], tau=tau) for e in (exact, exact_c))
+        exv[pol], exc[pol] = {"cost": exact[pol].J_population, **exv[pol]}, {"cost": exact_c[pol].J_population, **exc[pol]}
+        quad_err = max(quad_err, out_d.abserr, out_c.abserr)
         if with_exploitability:
             eN[pol] = exploitability(model, pol, n_agents=n_agents)
             einf[pol] = exploitability(model, pol, n_agents=math.inf)
@@ -256,11 +149,6 @@ def run_study(scenario, *, policies=tuple(DEFAULT_POLICIES.split(",")), n_agents
 
 def pairs_of(study):
     return [(a, b) for a, b in PAIRS if a in study.policies and b in study.policies]
-
-
-def z_score(est: Estimate, exact: float) -> float:
-    se = est.stderr
-    return (est.value - exact) / se if se > 0 else float("nan")
 
 
 #: Expected "events" (agent samples times the smaller of p and 1 - p) below which the mean of a

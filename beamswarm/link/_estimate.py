@@ -1,0 +1,95 @@
+"""Monte Carlo estimates with standard errors from per-replicate values (delta method).
+
+General statistics, not specific to the optical link; they live here until a shared stats
+module exists. An estimate is a smooth function of the mean of per-replicate values
+``v_1 .. v_R`` (independent replicates):
+
+.. math::
+
+    \\hat\\theta = f(\\bar v), \\qquad
+    \\hat\\theta - \\theta \\approx f'(\\bar v)\\,(\\bar v - E v)
+        = \\frac1R \\sum_r \\underbrace{f'(\\bar v)(v_r - \\bar v)}_{\\text{influence}_r}
+        + O_p(1/R),
+
+so the standard error is ``std(influence, ddof=1) / sqrt(R)``. Estimates computed from the
+same random numbers (common random numbers) subtract influence by influence, which is how
+the correlation between them enters the standard error of their difference.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import stats
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """A Monte Carlo estimate ``f(mean_r v_r)`` with its per-replicate linearisation.
+
+    Attributes
+    ----------
+    value : float
+        The estimate ``f(vbar)``.
+    influence : ndarray (R,)
+        ``f'(vbar) (v_r - vbar)``, one entry per replicate; it sums to zero.
+
+    Notes
+    -----
+    ``a - b`` for two estimates on the same replicates is the estimate of the difference,
+    with influence ``influence_a - influence_b`` (so common noise cancels in its error).
+    """
+
+    value: float
+    influence: np.ndarray = field(repr=False)
+
+    @property
+    def replicates(self) -> int:
+        """``R``, the number of per-replicate values."""
+        return int(self.influence.size)
+
+    @property
+    def stderr(self) -> float:
+        """``std(influence, ddof=1) / sqrt(R)``; NaN for a single replicate."""
+        n = self.influence.size
+        return float(np.std(self.influence, ddof=1) / math.sqrt(n)) if n > 1 else float("nan")
+
+    def __sub__(self, other: "Estimate") -> "Estimate":
+        if self.influence.shape != other.influence.shape:
+            raise ValueError(f"estimates over different replicates: {self.influence.shape} vs "
+                             f"{other.influence.shape}")
+        return Estimate(self.value - other.value, self.influence - other.influence)
+
+
+def mean_estimate(values) -> Estimate:
+    """The sample mean ``vbar = (1/R) sum_r v_r`` of per-replicate values, influence ``v_r - vbar``."""
+    v = np.asarray(values, dtype=float).reshape(-1)
+    m = float(np.mean(v))
+    return Estimate(m, v - m)
+
+
+def rms_estimate(mean_squares) -> Estimate:
+    """Root mean square ``sqrt(mean_r m_r)`` from per-replicate mean squares ``m_r``.
+
+    Influence ``(m_r - mbar) / (2 sqrt(mbar))`` (delta method; zero when ``mbar = 0``). The
+    estimator's bias, ``O(1/R)``, is far below its standard error ``O(1/sqrt(R))``.
+    """
+    e = mean_estimate(mean_squares)
+    root = math.sqrt(e.value)
+    return Estimate(root, e.influence / (2.0 * root) if root > 0 else 0.0 * e.influence)
+
+
+def z_score(estimate: Estimate, exact: float) -> float:
+    """``(value - exact) / stderr``; NaN when the standard error is zero or undefined."""
+    se = estimate.stderr
+    return (estimate.value - exact) / se if se > 0 else float("nan")
+
+
+def two_sided_p_value(z) -> float:
+    """``P(|Z| >= |z|) = 2 (1 - Phi(|z|))`` for a standard normal ``Z`` (NaN stays NaN)."""
+    return float(2.0 * stats.norm.sf(abs(z)))
+
+
+__all__ = ["Estimate", "mean_estimate", "rms_estimate", "z_score", "two_sided_p_value"]
