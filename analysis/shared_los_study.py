@@ -16,8 +16,8 @@ For each policy: expected cost per agent, RMS tracking error ``sqrt(E|theta|^2)`
 probability ``P(power_T < tau) = P(|theta_T|^2 > -divergence^2 ln(tau)/2)``. Monte Carlo
 (Euler-Maruyama, ``K`` steps, all policies driven by the same random numbers) stands beside
 the exact expectation of that Euler estimator (``beamswarm.exact.exact_cost(..., steps=K)``,
-no dt bias) and, for the outage, Imhof's exact Gaussian tail
-(``beamswarm.exact.quadratic_forms``). Standard errors come from per-replicate values: agents
+no dt bias) and, for the outage, the exact Gaussian tail (``beamswarm.link``: Imhof's formula
+for ``p > 1``, two normal tails for ``p = 1``). Standard errors come from per-replicate values: agents
 of one replicate share the LoS, so they are correlated and are not independent samples.
 
 Writes OUT/report.md, OUT/table.csv, OUT/power_over_time.png and OUT/rms_over_time.png.
@@ -131,9 +131,10 @@ def run_study(scenario, *, policies=tuple(DEFAULT_POLICIES.split(",")), n_agents
             raise AssertionError("save grid and Euler grid differ")
         exact_c[pol] = exact_cost(model, pol, n_agents=n_agents, times=exact[pol].times)
         mc[pol] = {"cost": mean_estimate(runs[pol].cost), **monte_carlo_link_values(model, runs[pol], tau=tau)}
-        (exv[pol], out_d), (exc[pol], out_c) = (exact_link_values(model, e[pol], tau=tau) for e in (exact, exact_c))
-        exv[pol], exc[pol] = {"cost": exact[pol].J_population, **exv[pol]}, {"cost": exact_c[pol].J_population, **exc[pol]}
-        quad_err = max(quad_err, out_d.abserr, out_c.abserr)
+        for ex, values in ((exact[pol], exv), (exact_c[pol], exc)):
+            link_values, outage = exact_link_values(model, ex, tau=tau)
+            values[pol] = {"cost": ex.J_population, **link_values}
+            quad_err = max(quad_err, outage.abserr)
         if with_exploitability:
             eN[pol] = exploitability(model, pol, n_agents=n_agents)
             einf[pol] = exploitability(model, pol, n_agents=math.inf)
