@@ -22,7 +22,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import stats
+from .. import stats
 
 
 @dataclass(frozen=True)
@@ -83,13 +83,11 @@ def rms_estimate(mean_squares) -> Estimate:
 
 def z_score(estimate: Estimate, exact: float) -> float:
     """``(value - exact) / stderr``; NaN when the standard error is zero or undefined."""
-    se = estimate.stderr
-    return (estimate.value - exact) / se if se > 0 else float("nan")
+    return stats.z_score(estimate.value, estimate.stderr, exact)
 
 
-def two_sided_p_value(z) -> float:
-    """``P(|Z| >= |z|) = 2 (1 - Phi(|z|))`` for a standard normal ``Z`` (NaN stays NaN)."""
-    return float(2.0 * stats.norm.sf(abs(z)))
+#: ``P(|Z| >= |z|)`` for a standard normal ``Z`` (:func:`beamswarm.stats.two_sided_p`).
+two_sided_p_value = stats.two_sided_p
 
 
 __all__ = ["Estimate", "mean_estimate", "rms_estimate", "z_score", "two_sided_p_value"]
