@@ -1,0 +1,124 @@
+"""Layers point down: no import cycles (function-level imports included), plotting draws only,
+the CLI only parses, calls and prints, and no module reaches into another package's privates.
+
+Checked on the source itself: every ``import`` statement of every module of the package,
+wherever it stands (module level or inside a function), is resolved to the beamswarm module
+it names; the graph of those edges must be acyclic. An import of a package counts as an edge
+to the package's ``__init__``; a module's import of its own parent packages (implicit in
+Python) is not an edge.
+"""
+
+import ast
+from pathlib import Path
+
+import pytest
+
+import beamswarm
+
+PKG = Path(beamswarm.__file__).parent
+
+
+def _module_name(path: Path) -> str:
+    rel = path.relative_to(PKG.parent).with_suffix("")
+    parts = list(rel.parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+MODULES = {_module_name(p): p for p in sorted(PKG.rglob("*.py"))}
+
+
+def _resolve(module: str, is_package: bool, node) -> list:
+    """The beamswarm modules an import statement names."""
+    out = []
+    if isinstance(node, ast.Import):
+        out = [a.name for a in node.names]
+    else:
+        if node.level:
+            base = module.split(".") if is_package else module.split(".")[:-1]
+            base = base[:len(base) - (node.level - 1)]
+            prefix = ".".join(base + ([node.module] if node.module else []))
+        else:
+            prefix = node.module or ""
+        out.append(prefix)
+        out += [f"{prefix}.{a.name}" for a in node.names]
+    return [m for m in out if m in MODULES]
+
+
+def _edges():
+    edges = {}
+    for name, path in MODULES.items():
+        tree = ast.parse(path.read_text(), filename=str(path))
+        is_package = path.name == "__init__.py"
+        targets = set()
+        for node in ast.walk(tree):
+            if isinstance(node, (ast.Import, ast.ImportFrom)):
+                targets.update(_resolve(name, is_package, node))
+        ancestors = {".".join(name.split(".")[:k]) for k in range(1, name.count(".") + 1)}
+        edges[name] = sorted(t for t in targets if t != name and t not in ancestors)
+    return edges
+
+
+EDGES = _edges()
+
+
+def test_the_parser_sees_the_imports():
+    """A check of the check: known edges are found, module- and function-level."""
+    assert "beamswarm.policy" in EDGES["beamswarm.compare"]           # module level
+    assert "beamswarm.plotting" in EDGES["beamswarm.compare"]         # inside Comparison.plot
+    assert "beamswarm.engine" in EDGES["beamswarm.sweep.core"]        # inside run_batch
+
+
+def test_no_import_cycles():
+    state, stack = {}, []
+
+    def visit(m):
+        state[m] = "open"
+        stack.append(m)
+        for t in EDGES[m]:
+            if state.get(t) == "open":
+                cycle = stack[stack.index(t):] + [t]
+                pytest.fail("import cycle: " + " -> ".join(cycle))
+            if t not in state:
+                visit(t)
+        stack.pop()
+        state[m] = "done"
+
+    for m in EDGES:
+        if m not in state:
+            visit(m)
+
+
+def test_plotting_draws_only():
+    """plotting imports no beamswarm module but the statistics helpers, and opens no file."""
+    assert set(EDGES["beamswarm.plotting"]) <= {"beamswarm.stats"}
+    tree = ast.parse(MODULES["beamswarm.plotting"].read_text())
+    called = {n.func.attr if isinstance(n.func, ast.Attribute) else getattr(n.func, "id", None)
+              for n in ast.walk(tree) if isinstance(n, ast.Call)}
+    assert not called & {"open", "savefig", "load", "read_csv", "read_text", "glob", "loads"}
+
+
+def test_cli_only_parses_calls_and_prints():
+    """The CLI does no numerics: no numpy, scipy or pandas outside the JSON conversion helper."""
+    for name, path in MODULES.items():
+        if not name.startswith("beamswarm.cli") or name == "beamswarm.cli._common":
+            continue
+        tree = ast.parse(path.read_text())
+        imported = {a.name.split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+        imported |= {(n.module or "").split(".")[0] for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)
+                     and not n.level}
+        assert not imported & {"numpy", "scipy", "pandas"}, f"{name} imports {imported & {'numpy', 'scipy', 'pandas'}}"
+
+
+def test_no_module_imports_another_packages_private_module():
+    bad = []
+    for src, targets in EDGES.items():
+        for t in targets:
+            private = any(part.startswith("_") for part in t.split(".")[1:])
+            if not private:
+                continue
+            owner = ".".join(t.split(".")[:next(i for i, part in enumerate(t.split(".")) if part.startswith("_"))])
+            if not (src == owner or src.startswith(owner + ".")):
+                bad.append(f"{src} -> {t}")
+    assert not bad, bad
