@@ -1,0 +1,189 @@
+"""The sweep store: one writer at a time, atomic writes, checked reads, nothing dropped.
+
+Real processes throughout: concurrent sweeps are two ``python -m beamswarm sweep`` processes
+started together, and the crash test kills a real writer (``os._exit``) between writing a
+batch and renaming it into place.
+"""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+import warnings
+
+import numpy as np
+import pytest
+
+from beamswarm.sweep import SweepError, SweepWarning, open_sweep, run_sweep
+from beamswarm.sweep.store import Store, batch_path
+from conftest import ROOT, scenario_model
+
+SCALAR = ROOT / "scenarios" / "scalar.toml"
+ARGS = ["--agents", "2,3", "--replicates", "6", "--steps", "5", "--seed", "4", "--batch-size", "3"]
+KW = dict(n_agents=[2, 3], replicates=6, steps=5, seed=4, batch_size=3)
+
+
+def sweep_cli(out, *extra, wait=True):
+    cmd = [sys.executable, "-m", "beamswarm", "sweep", str(SCALAR), *ARGS, "--out", str(out), *extra]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT)
+    if not wait:
+        return p
+    out_, err = p.communicate(timeout=300)
+    return p.returncode, out_, err
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ref")
+    code, _, err = sweep_cli(out)
+    assert code == 0, err
+    return (out / "sweep.csv").read_bytes()
+
+
+def test_two_writers_one_is_refused_cleanly(tmp_path, reference):
+    """Two identical sweeps started together into one OUT, 10 times: each time both finish, or one
+    finishes and the other is refused in one line naming the holder; the table is the single run's."""
+    for attempt in range(10):
+        out = tmp_path / f"try{attempt}"
+        procs = [sweep_cli(out, wait=False) for _ in range(2)]
+        results = [(p.wait(timeout=300), *p.communicate()) for p in procs]
+        codes = sorted(r[0] for r in results)
+        assert codes in ([0, 0], [0, 2]), f"try {attempt}: exit codes {codes}: {[r[2] for r in results]}"
+        for code, _, err in results:
+            if code == 2:
+                lines = err.strip().splitlines()
+                assert len(lines) == 1 and "in use by another sweep (pid" in lines[0], err
+        assert (out / "sweep.csv").read_bytes() == reference, f"try {attempt}"
+        assert not list(out.glob("points/.*.tmp")), f"try {attempt}: temporary files left"
+
+
+def test_a_writer_killed_before_its_rename_loses_nothing(tmp_path, reference):
+    """The writer dies between writing a batch's temporary file and renaming it: the rerun
+    ignores the stray temporary file, recomputes that batch and ends with the identical table."""
+    script = textwrap.dedent(f"""
+        import os, sys
+        real = os.replace
+        count = [0]
+        def replace(src, dst):
+            if str(dst).endswith(".npz"):
+                count[0] += 1
+                if count[0] == 2:
+                    os._exit(9)
+            return real(src, dst)
+        os.replace = replace
+        from beamswarm.cli import main
+        sys.exit(main(["sweep", {str(SCALAR)!r}, *{ARGS!r}, "--out", {str(tmp_path)!r}]))
+    """)
+    p = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert p.returncode == 9, p.stderr
+    assert len(list((tmp_path / "points").glob("*.npz"))) == 1
+    assert len(list((tmp_path / "points").glob(".*.tmp"))) == 1     # the killed writer's half
+    code, _, err = sweep_cli(tmp_path)
+    assert code == 0, err
+    assert (tmp_path / "sweep.csv").read_bytes() == reference
+
+
+def test_another_agents_list_keeps_every_finished_point(tmp_path):
+    model = scenario_model("scalar")
+    run_sweep(model, out=tmp_path, **KW)
+    table = run_sweep(model, out=tmp_path, **{**KW, "n_agents": [5]}).table
+    assert list(table["N"]) == [2, 3, 5]
+    assert list(open_sweep(tmp_path).table["N"]) == [2, 3, 5]
+
+
+def test_batches_of_other_settings_are_refused(tmp_path):
+    """sweep.json gone and another seed: the seed-4 batches are not relabelled as seed 5."""
+    model = scenario_model("scalar")
+    run_sweep(model, out=tmp_path, **KW)
+    (tmp_path / "sweep.json").unlink()
+    with pytest.raises(SweepError, match=r"other settings: seed 4 \(this sweep: 5\)"):
+        run_sweep(model, out=tmp_path, **{**KW, "seed": 5})
+
+
+@pytest.mark.parametrize("damage", ["truncate", "empty", "keyless"])
+def test_a_corrupt_batch_is_recomputed_with_a_warning(tmp_path, damage):
+    model = scenario_model("scalar")
+    whole = run_sweep(model, out=tmp_path, **KW).table
+    path = batch_path(tmp_path, 3, 1)
+    if damage == "truncate":
+        path.write_bytes(path.read_bytes()[:100])
+    elif damage == "empty":
+        path.write_bytes(b"")
+    else:
+        np.savez(path, nothing=np.zeros(1))
+    with pytest.warns(SweepWarning, match="unreadable"):
+        again = run_sweep(model, out=tmp_path, **KW).table
+    assert again.equals(whole)
+
+
+def test_plot_uses_the_stored_model_not_the_current_folder(tmp_path, monkeypatch):
+    """plot reads model.json from OUT (checked against sweep.json's fingerprint), so another
+    folder's scenario file of the same name cannot change the figure."""
+    model = scenario_model("scalar")
+    run_sweep(model, out=tmp_path / "s", **KW, scenario_path="scalar.toml", scenario_text=SCALAR.read_text())
+    assert (tmp_path / "s" / "scenario.toml").read_text() == SCALAR.read_text()
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "scalar.toml").write_text("not a scenario")
+    res = open_sweep(tmp_path / "s")
+    assert res.paths[2].eta.shape == (6, 1)
+    # a tampered model.json is refused
+    data = json.loads((tmp_path / "s" / "model.json").read_text())
+    data["x0"] = [9.0]
+    (tmp_path / "s" / "model.json").write_text(json.dumps(data))
+    with pytest.raises(SweepError, match="fingerprint"):
+        open_sweep(tmp_path / "s")
+
+
+def test_leftover_temporary_files_are_not_batches(tmp_path):
+    model = scenario_model("scalar")
+    run_sweep(model, out=tmp_path, **KW)
+    stray = tmp_path / "points" / ".N0000002_b0000.npz.abc.tmp"
+    stray.write_bytes(batch_path(tmp_path, 2, 0).read_bytes())
+    res = open_sweep(tmp_path)
+    assert res.paths[2].replicates == 6
+
+
+def test_validated_before_anything_is_created(tmp_path):
+    code, _, err = subprocess.run([sys.executable, "-m", "beamswarm", "sweep", str(SCALAR), "--agents", "2",
+                                   "--replicates", "4", "--seed", "-1", "--out", str(tmp_path / "new")],
+                                  capture_output=True, text=True, cwd=ROOT).returncode, None, None
+    assert code == 2 and not (tmp_path / "new").exists()
+
+
+@pytest.mark.parametrize("case", ["out-is-file", "points-is-file", "empty-manifest", "list-manifest", "readonly"])
+def test_bad_folders_are_one_line_errors(tmp_path, case):
+    out = tmp_path / "out"
+    if case == "out-is-file":
+        out.write_text("x")
+    else:
+        out.mkdir()
+        if case == "points-is-file":
+            (out / "points").write_text("x")
+        elif case == "empty-manifest":
+            (out / "sweep.json").write_text("")
+        elif case == "list-manifest":
+            (out / "sweep.json").write_text("[]")
+        else:
+            if os.geteuid() == 0:
+                pytest.skip("root writes into read-only folders")
+            out.chmod(0o500)
+    code, _, err = sweep_cli(out)
+    assert code == 2 and len(err.strip().splitlines()) == 1 and "Traceback" not in err, err
+
+
+def test_lock_is_held_by_one_store(tmp_path):
+    with Store(tmp_path):
+        with pytest.raises(SweepError, match="in use by another sweep"):
+            with Store(tmp_path):
+                pass
+    with Store(tmp_path):     # released on exit
+        pass
+
+
+def test_no_warning_on_a_clean_resume(tmp_path):
+    model = scenario_model("scalar")
+    run_sweep(model, out=tmp_path, **KW)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        run_sweep(model, out=tmp_path, **KW)
