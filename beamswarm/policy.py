@@ -5,7 +5,7 @@ Every policy is compiled to
 .. math::  u^k_t = -K_t x^k_t - L_t \\bar x^{-k}_t - k_t,
 
 with gains that are functions of time. The mean field policies come from the dense
-decoupling solution of :mod:`beamswarm.meanfield`:
+decoupling solution :func:`beamswarm.meanfield.decoupling_solution`:
 
 ``mfg``
     the paper's decentralized feedback ``u = -R^{-1}B'(phi x + chi_t)`` with the
@@ -28,6 +28,7 @@ from typing import Callable
 import numpy as np
 
 from .errors import ModelError
+from .meanfield.decoupling import decoupling_solution
 
 POLICIES = ("mfg", "mfg-feedback", "mfc", "mfc-feedback")
 
@@ -113,12 +114,10 @@ class AffinePolicy:
 
 def build_policy(model, name: str) -> AffinePolicy:
     """The named mean field policy of ``model`` (one of :data:`POLICIES`)."""
-    from .meanfield._continuous import dense
-
     if name not in POLICIES:
         raise ModelError(f"policy: expected one of {', '.join(POLICIES)}, got {name!r}")
     concept = "mfg" if name.startswith("mfg") else "mfc"
-    sol = dense(model, concept)
+    sol = decoupling_solution(model, concept)
     Rinv_Bt = np.linalg.solve(model.R, model.B.T)
     measured = name.endswith("feedback")
 

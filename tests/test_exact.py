@@ -19,9 +19,10 @@ from beamswarm.exact import (
     best_response, exact_cost, exploitability, price_of_anarchy, social_optimum,
 )
 from beamswarm.exact import _lq
-from beamswarm.meanfield._continuous import dense
+from beamswarm.meanfield import PriceOfAnarchy, decoupling_solution
 from beamswarm.model import LQModel
 from beamswarm.policy import AffinePolicy, build_policy
+from beamswarm.tables import LONG_COLUMNS, output_names
 from conftest import paper_model
 
 ODE_RTOL = 1e-9      # two adaptive solutions at rtol 1e-11 each
@@ -310,7 +311,7 @@ def test_work_and_memory_do_not_depend_on_N():
 def test_mean_field_limit_matches_dense(name, policy):
     """N = inf reproduces the mean field payoff; with common noise only for measured-mean feedback."""
     md = MODELS[name]
-    sol = dense(md, policy[:3])
+    sol = decoupling_solution(md, policy[:3])
     res = exact_cost(md, policy, n_agents=math.inf)
     if md.has_common_noise and not policy.endswith("feedback"):
         # a deterministic offset does not follow the common noise: a different (higher) cost
@@ -327,7 +328,7 @@ def test_mean_field_limit_matches_dense(name, policy):
 def test_mean_error_scales_like_the_clt_variance():
     """N E|xbar_T - eta_T|^2 -> tr V_T, V' = F V + V F' + DD', F = A + Gamma - G phi (mfg)."""
     md = paper_model()
-    sol = dense(md, "mfg")
+    sol = decoupling_solution(md, "mfg")
     DD = md.D @ md.D.T
 
     def rhs(t, y):
@@ -396,7 +397,7 @@ def test_exploitability_rates():
     e_mfg = np.array([exploitability(md, "mfg", n_agents=N) for N in Ns_big])
     assert abs(slope(Ns_big, e_mfg) + 1.0) < 0.01
     # leading coefficient: the best response's sensitivity Kt to the others' mean fluctuation
-    sol = dense(md, "mfg")
+    sol = decoupling_solution(md, "mfg")
     G, DD = md.G, md.D @ md.D.T
 
     def Kt_rhs(t, y):
@@ -419,14 +420,15 @@ def test_exploitability_rates():
 
 def test_common_noise_exploits_a_deterministic_offset():
     md = generic_model()
-    assert exploitability(md, "mfg", n_agents=math.inf) > 1e-4 * dense(md, "mfg").J
+    assert exploitability(md, "mfg", n_agents=math.inf) > 1e-4 * decoupling_solution(md, "mfg").J
     assert exploitability(md, "mfg-feedback", n_agents=math.inf) < 1e-12
 
 
 @pytest.mark.parametrize("name", ["paper", "generic"])
 def test_best_response_beats_perturbations(name):
     md = MODELS[name]
-    rng = np.random.default_rng(3)
+    seed = 3
+    rng = np.random.default_rng(seed)
     K = 60
     for policy in ("mfg", "mfg-feedback"):
         br = best_response(md, policy, n_agents=4, steps=K)
@@ -440,14 +442,14 @@ def test_best_response_beats_perturbations(name):
             regret = [exact_cost(md, policy, n_agents=4, steps=K,
                                  deviator=br.policy.shifted(*(s * x for x in d))).J_agent0 - br.J_best
                       for s in (1.0, 2.0)]
-            assert regret[0] > 0
+            assert regret[0] > 0, f"seed={seed} {policy}: regret {regret[0]:.3g} of a perturbed best response"
             # quadratic in the perturbation (up to O(size) from the perturbed trajectory)
-            assert 3.5 < regret[1] / regret[0] < 4.5
+            assert 3.5 < regret[1] / regret[0] < 4.5, f"seed={seed} {policy}: regret ratio {regret[1] / regret[0]:.4g}"
         cbr = best_response(md, policy, n_agents=4)
         for _ in range(2):
             d = [1e-2 * rng.normal(size=(md.m, md.n)), None, 1e-2 * rng.normal(size=md.m)]
             J = exact_cost(md, policy, n_agents=4, deviator=cbr.policy.shifted(*d)).J_agent0
-            assert J > cbr.J_best
+            assert J > cbr.J_best, f"seed={seed} {policy}: perturbed cost {J} <= best {cbr.J_best}"
 
 
 def test_best_response_matches_full_state_problem():
@@ -483,15 +485,18 @@ def test_social_optimum_bounds_and_limit(name):
         assert exact_cost(md, so.policy, n_agents=N).J_population == pytest.approx(so.J, rel=ODE_RTOL)
         for policy in ("mfg", "mfg-feedback", "mfc", "mfc-feedback"):
             assert so.J <= exact_cost(md, policy, n_agents=N).J_population * (1 + ODE_RTOL)
-        assert price_of_anarchy(md, "mfg", n_agents=N) >= 1.0
+        poa = price_of_anarchy(md, "mfg", n_agents=N)
+        assert isinstance(poa, PriceOfAnarchy) and poa.n_agents == N and poa.policy == "mfg"
+        assert poa.poa >= 1.0 and poa.poa == poa.J_policy / poa.J_social
+        assert poa.J_policy == exact_cost(md, "mfg", n_agents=N).J_population and poa.J_social == so.J
         sd = social_optimum(md, n_agents=N, steps=40)
         assert exact_cost(md, sd.policy, n_agents=N, steps=40).J_population == pytest.approx(sd.J, rel=EULER_RTOL)
         for policy in ("mfg", "mfc-feedback"):
             assert sd.J <= exact_cost(md, policy, n_agents=N, steps=40).J_population * (1 + EULER_RTOL)
-    assert social_optimum(md, n_agents=math.inf).J == pytest.approx(dense(md, "mfc").J, rel=ODE_RTOL)
-    poa_inf = dense(md, "mfg").J / dense(md, "mfc").J if not md.has_common_noise else None
+    assert social_optimum(md, n_agents=math.inf).J == pytest.approx(decoupling_solution(md, "mfc").J, rel=ODE_RTOL)
+    poa_inf = decoupling_solution(md, "mfg").J / decoupling_solution(md, "mfc").J if not md.has_common_noise else None
     if poa_inf is not None:
-        assert price_of_anarchy(md, "mfg", n_agents=math.inf) == pytest.approx(poa_inf, rel=ODE_RTOL)
+        assert price_of_anarchy(md, "mfg", n_agents=math.inf).poa == pytest.approx(poa_inf, rel=ODE_RTOL)
 
 
 def test_social_optimum_matches_full_state_planner():
@@ -535,6 +540,13 @@ def test_input_validation():
         exact_cost(md, "nash", n_agents=5)
 
 
+def check_long_schema(df):
+    assert tuple(df.columns) == LONG_COLUMNS
+    assert df["quantity"].dtype == object and df["component"].dtype == object
+    assert df["time"].dtype == np.float64 and df["value"].dtype == np.float64
+    assert str(df["replicate"].dtype) == "Int64" and df["replicate"].isna().all()
+
+
 def test_results_are_frozen_and_tabular():
     md = paper_model()
     res = exact_cost(md, "mfg", n_agents=10, steps=20)
@@ -543,9 +555,46 @@ def test_results_are_frozen_and_tabular():
     with pytest.raises(ValueError):
         res.mean[0, 0] = 1.0
     df = res.to_pandas()
-    assert {"quantity", "time", "component", "value", "method", "n_agents"} <= set(df.columns)
+    check_long_schema(df)
+    assert df.attrs == {"method": "euler", "n_agents": 10.0, "steps": 20, "policy": "mfg", "deviator": None}
     assert df.loc[df.quantity == "J_population", "value"].item() == res.J_population
     assert len(df[df.quantity == "mean"]) == 21 * md.n
+    assert res.state_names == md.state_names
+    los = df[(df.quantity == "mean") & (df.component == md.state_names[1])]
+    np.testing.assert_array_equal(los["time"], res.times)
+    np.testing.assert_array_equal(los["value"], res.mean[:, 1])
+    theta = df[(df.quantity == "theta_mean") & (df.component == output_names(1)[0])]
+    np.testing.assert_array_equal(theta["value"], res.theta_mean[:, 0])
+    assert df.loc[(df.quantity == "attenuation") & (df.time == res.times[-1]), "value"].item() == res.attenuation[-1]
+
     br = best_response(md, "mfg", n_agents=10, steps=20)
-    assert set(br.to_pandas().quantity) == {"J_best", "J_conform", "epsilon", "epsilon_difference"}
-    assert set(social_optimum(md, n_agents=10).to_pandas().quantity) == {"J", "J_mean", "J_deviation"}
+    df = br.to_pandas()
+    check_long_schema(df)
+    assert set(df.quantity) == {"J_best", "J_conform", "epsilon", "epsilon_difference"}
+    assert df.loc[df.quantity == "epsilon", "value"].item() == br.epsilon
+    assert df.attrs["population"] == "mfg" and df.attrs["steps"] == 20 and df.attrs["policy"] == br.policy.name
+
+    so = social_optimum(md, n_agents=10)
+    df = so.to_pandas()
+    check_long_schema(df)
+    assert set(df.quantity) == {"J", "J_mean", "J_deviation"}
+    assert df.loc[df.quantity == "J_deviation", "value"].item() == so.J_deviation
+    assert df.attrs["method"] == "continuous" and df.attrs["n_agents"] == 10.0
+
+    poa = price_of_anarchy(md, "mfg-feedback", n_agents=10, steps=20)
+    df = poa.to_pandas()
+    check_long_schema(df)
+    assert df.loc[df.quantity == "poa", "value"].item() == poa.poa
+    assert df.loc[df.quantity == "J_policy", "value"].item() == poa.J_policy == poa.cost.J_population
+    assert df.attrs["n_agents"] == 10.0 and df.attrs["policy"] == "mfg-feedback" and df.attrs["method"] == "euler"
+
+
+def test_exact_does_not_import_plotting():
+    """Layers point down: the exact theory loads without the plotting module."""
+    import subprocess
+    import sys
+
+    code = ("import sys, beamswarm.exact, beamswarm.meanfield; "
+            "bad = [m for m in sys.modules if m in ('beamswarm.plotting', 'matplotlib')]; "
+            "assert not bad, bad")
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=str(__import__("pathlib").Path(__file__).parents[1]))

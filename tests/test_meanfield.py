@@ -1,22 +1,56 @@
 """Mean field solvers: closed forms, residuals, four methods agreeing, MFC optimality."""
 
 import json
+import math
 
 import numpy as np
 import pytest
 from scipy.integrate import quad
 
+from beamswarm import defaults
 from beamswarm.cli import main
 from beamswarm.errors import SolverError
-from beamswarm.meanfield import METHODS, price_of_anarchy, solve, state_blocks
+from beamswarm.meanfield import (
+    DEFAULT_STEPS, METHODS, SOLVERS, STATUS_CONVERGED, STATUS_MAX_ITERATIONS, PriceOfAnarchy, SolverMethod,
+    decoupling_solution, price_of_anarchy, solve, state_blocks,
+)
 from beamswarm.meanfield import _equations as eq
-from beamswarm.meanfield._continuous import RTOL, solve_dense
+from beamswarm.meanfield import policy_cost
+from beamswarm.meanfield._continuous import solve_dense
 from beamswarm.meanfield.policy_cost import limit_cost
 from beamswarm.model import LQModel
 from beamswarm.policy import build_policy
+from beamswarm.tables import LONG_COLUMNS
 from conftest import SCENARIOS, scenario_model
 
 SCENARIO_NAMES = [p.stem for p in SCENARIOS]
+
+# Tolerances come from the methods. An adaptive solution at (rtol, atol) keeps each local
+# error below atol + rtol |y|; as in scipy's own tests (scipy/integrate/_ivp/tests/test_ivp.py)
+# its global error is asserted below ERROR_UNITS of that scale, and the errors of
+# independent solutions add.
+ERROR_UNITS = 5.0
+
+
+def scaled_error(y, y_true, rtol, atol):
+    """Largest error in units of the solver's tolerance scale ``atol + rtol |y_true|``."""
+    y, y_true = np.asarray(y), np.asarray(y_true)
+    return float(np.max(np.abs(y - y_true) / (atol + rtol * np.abs(y_true))))
+
+
+def payoff_tolerance(J, *solvers):
+    """Allowed error of a payoff ``J`` computed by each of ``solvers``, given as (rtol, atol) pairs."""
+    return ERROR_UNITS * sum(atol + rtol * abs(J) for rtol, atol in solvers)
+
+
+def dense_tol(sol):
+    """(rtol, atol) of the payoff integration of a dense decoupling solution."""
+    return sol.rtol, sol.atol_forward
+
+
+def moment_tol(model):
+    """(rtol, atol) of :func:`limit_cost`'s moment integration."""
+    return policy_cost.RTOL, policy_cost.RTOL * max(1.0, float(np.max(np.abs(model.x0))))
 
 
 # ----------------------------------------------------------------- closed form
@@ -62,10 +96,9 @@ def test_scalar_closed_form(concept):
     # eta(t) = x0 exp(int_0^t (a + gam - g p - g K)),  int_0^t K(T-s) ds = IK(T) - IK(T-t)
     eta = x0 * np.exp((a + gam - g * p) * t - g * (IK_T - IK))
     sol = solve_dense(model, concept)
-    tol = 50 * RTOL
-    np.testing.assert_allclose(sol.phi(t)[:, 0, 0], p, rtol=tol)
-    np.testing.assert_allclose(sol.K(t)[:, 0, 0], K, rtol=tol, atol=tol * abs(MT))
-    np.testing.assert_allclose(sol.eta(t)[:, 0], eta, rtol=tol)
+    assert scaled_error(sol.phi(t)[:, 0, 0], p, sol.rtol, sol.atol_backward) < ERROR_UNITS
+    assert scaled_error(sol.K(t)[:, 0, 0], K, sol.rtol, sol.atol_backward) < ERROR_UNITS
+    assert scaled_error(sol.eta(t)[:, 0], eta, sol.rtol, sol.atol_forward) < ERROR_UNITS
 
     # J by direct quadrature of the expected running cost along the closed-form solution:
     # x = m + y with Var y = P(t), P' = 2(a - g p) P + d^2; u = -(p x + K eta)/r * b
@@ -82,8 +115,10 @@ def test_scalar_closed_form(concept):
 
     eT = et(T)
     terminal = 0.5 * (model.Q_T[0, 0] * (eT * eT + P(T)) + qbT * ((1 - sT) ** 2 * eT * eT + P(T)))
-    J = quad(running, 0, T, epsabs=0, epsrel=1e-13, limit=200)[0] + terminal
-    assert sol.J == pytest.approx(J, rel=tol)
+    J_run, quad_err = quad(running, 0, T, epsabs=0, epsrel=1e-13, limit=200)
+    J = J_run + terminal
+    # the quadrature's own error estimate plus the adaptive solution's error scale
+    assert abs(sol.J - J) <= quad_err + payoff_tolerance(J, dense_tol(sol))
 
 
 def test_scalar_riccati_closed_form_time_varying():
@@ -92,7 +127,8 @@ def test_scalar_riccati_closed_form_time_varying():
     a, g = model.A[0, 0], model.G[0, 0]
     t = np.linspace(0, model.T, 21)
     phi, _ = riccati_scalar(2 * a, g, model.Q[0, 0] + model.Qbar[0, 0], model.Q_T[0, 0] + model.Qbar_T[0, 0], model.T - t)
-    np.testing.assert_allclose(solve_dense(model, "mfg").phi(t)[:, 0, 0], phi, rtol=50 * RTOL)
+    sol = solve_dense(model, "mfg")
+    assert scaled_error(sol.phi(t)[:, 0, 0], phi, sol.rtol, sol.atol_backward) < ERROR_UNITS
 
 
 # ------------------------------------------------------------ four methods
@@ -129,7 +165,14 @@ def test_methods_agree(all_solutions, name, concept, method):
 def test_residuals_small(all_solutions, name, concept, method):
     """Each solution satisfies its own equations: discrete ones to round-off, the ODEs to tolerance."""
     sol = all_solutions[name, concept, method]
-    bound = 1e-9 if method != "decoupling" else 1e4 * RTOL   # decoupling: adaptive tolerance + Simpson O(h^5)
+    if method == "decoupling":
+        # y(t_{i+1}) - y(t_i) - int f carries the dense output's error at both ends, each below
+        # rtol (1 + |y|) (the scale the residual divides by), per interval of length h; the
+        # Simpson error O(h^4) is far below that at the default grid
+        ref = decoupling_solution(scenario_model(name), concept)
+        bound = 2 * ref.rtol / (sol.times[1] - sol.times[0])
+    else:
+        bound = 1e-9
     assert sol.residual < bound
 
 
@@ -142,26 +185,53 @@ def test_grid_methods_second_order():
     assert np.log2(e1 / e2) == pytest.approx(2.0, abs=0.1)
 
 
-def test_newton_converges_quadratically(all_solutions):
-    d = all_solutions["paper", "mfg", "newton"].differences
-    # quadratic convergence: log d_{j+1} ~ 2 log d_j once in the basin (checked on the middle steps)
-    assert len(d) <= 8
-    assert d[2] < d[1] ** 1.5
+@pytest.mark.parametrize("concept", ["mfg", "mfc"])
+def test_newton_converges_quadratically(all_solutions, concept):
+    """The observed order ``log(e_2/e_1) / log(e_1/e_0)`` of the relative iterate differences is ~2.
+
+    ``e_j = d_j / |y|`` (``|y|`` the L2 norm of the solution, so ``e_0 ~ 1`` from the crude
+    start); a linearly converging method (rate r) gives order ~1 whatever r, so this fails for
+    anything slower than quadratic. The last difference is at round-off and is not used.
+    """
+    sol = all_solutions["paper", concept, "newton"]
+    h = sol.times[1] - sol.times[0]
+    size = np.sqrt(h * (np.sum(sol.phi ** 2) + np.sum(sol.eta ** 2) + np.sum(sol.chi ** 2)))
+    e = sol.differences / size
+    assert len(e) >= 3 and len(e) <= 8, f"{len(e)} Newton iterations: {e}"
+    order = np.log(e[2] / e[1]) / np.log(e[1] / e[0])
+    assert order > 1.8, f"observed order {order:.3f} from relative differences {e}"
 
 
-def test_decoupling_mfc_matches_mean_riccati():
-    """MFC: phi + K equals Pi of the mean Riccati equation solved on its own (second derivation)."""
+def test_decoupling_mfc_matches_mean_riccati(monkeypatch):
+    """MFC: phi + K equals Pi of the mean Riccati equation solved on its own (second derivation).
+
+    The allowed difference is our solution's global error, estimated by solving again at a
+    tenth of the tolerance (the error of an adaptive solution is proportional to its
+    tolerance, so ``|y - y_tight|`` estimates it to ~10%; doubled for safety), plus the
+    reference's tolerance scale.
+    """
     from scipy.integrate import solve_ivp
+
+    from beamswarm.meanfield import _continuous
 
     for name in SCENARIO_NAMES:
         model = scenario_model(name)
         n = model.n
         sol = solve_dense(model, "mfc")
+        with monkeypatch.context() as mp:
+            mp.setattr(_continuous, "RTOL", _continuous.RTOL / 10)
+            tight = solve_dense(model, "mfc")
+        assert tight.rtol == sol.rtol / 10
+        ref_tol = 1e-12
         r = solve_ivp(lambda t, y: -eq.mean_riccati_rhs(model, y.reshape(n, n)).ravel(), (model.T, 0),
-                      eq.mean_riccati_terminal(model).ravel(), method="DOP853", rtol=1e-12, atol=1e-12, dense_output=True)
+                      eq.mean_riccati_terminal(model).ravel(), method="DOP853", rtol=ref_tol, atol=ref_tol,
+                      dense_output=True)
         t = np.linspace(0, model.T, 7)
         Pi = np.moveaxis(r.sol(t), -1, 0).reshape(-1, n, n)
-        np.testing.assert_allclose(sol.phi(t) + sol.K(t), Pi, rtol=1e-8, atol=1e-8 * np.max(np.abs(Pi)))
+        err = np.max(np.abs(sol.phi(t) + sol.K(t) - Pi))
+        own = np.max(np.abs(sol.phi(t) - tight.phi(t)) + np.abs(sol.K(t) - tight.K(t)))
+        allowed = 2 * own + ERROR_UNITS * ref_tol * (1 + np.max(np.abs(Pi)))
+        assert err <= allowed, f"{name}: |phi + K - Pi| = {err:.3g} > {allowed:.3g} (own error estimate {own:.3g})"
 
 
 # ------------------------------------------------------- payoff, optimality
@@ -171,9 +241,12 @@ def test_payoff_equals_moment_cost(name):
     model = scenario_model(name)
     for policy, concept in (("mfg-feedback", "mfg"), ("mfc-feedback", "mfc")):
         J_moment = limit_cost(model, build_policy(model, policy))
-        assert J_moment == pytest.approx(solve_dense(model, concept).J, rel=1e3 * RTOL)
+        ref = solve_dense(model, concept)
+        assert abs(J_moment - ref.J) <= payoff_tolerance(ref.J, dense_tol(ref), moment_tol(model)), policy
     if not model.has_common_noise:   # then the deterministic-offset policies are the same policies
-        assert limit_cost(model, build_policy(model, "mfg")) == pytest.approx(solve_dense(model, "mfg").J, rel=1e3 * RTOL)
+        ref = solve_dense(model, "mfg")
+        J_moment = limit_cost(model, build_policy(model, "mfg"))
+        assert abs(J_moment - ref.J) <= payoff_tolerance(ref.J, dense_tol(ref), moment_tol(model))
 
 
 @pytest.mark.parametrize("name", SCENARIO_NAMES)
@@ -182,7 +255,9 @@ def test_mfc_is_optimal_against_perturbed_feedbacks(name):
     model = scenario_model(name)
     base = build_policy(model, "mfc-feedback")
     J0 = limit_cost(model, base)
-    rng = np.random.default_rng(12345)
+    seed = 12345
+    rng = np.random.default_rng(seed)
+    margin = payoff_tolerance(J0, moment_tol(model), moment_tol(model))   # two moment integrations
     K0, L0, k0 = base.sample(np.linspace(0, model.T, 5))
     scale_K = max(1e-3, np.max(np.abs(K0)))
     scale_k = max(1e-3, np.max(np.abs(k0)), scale_K * np.max(np.abs(model.x0)))
@@ -192,18 +267,27 @@ def test_mfc_is_optimal_against_perturbed_feedbacks(name):
         dL = eps * scale_K * rng.standard_normal((model.m, model.n))
         dk = eps * scale_k * rng.standard_normal(model.m)
         J1 = limit_cost(model, base.shifted(dK, dL, dk))
-        # the gain is second order in eps; far above the ODE tolerance 1e3 * RTOL * J0
-        assert J1 > J0 * (1 + 1e3 * RTOL), f"trial {trial}: perturbed cost {J1} <= optimum {J0}"
+        # the gain is second order in eps; it must exceed the two integrations' error
+        assert J1 - J0 > margin, f"seed={seed} trial {trial}: perturbed cost {J1} - optimum {J0} <= {margin:.3g}"
     # and the MFG equilibrium is not better than the social optimum
     assert limit_cost(model, build_policy(model, "mfg-feedback")) >= J0
 
 
+def poa_tolerance(model, J_mfg, J_mfc):
+    """Allowed error of ``J_mfg / J_mfc``: the two payoffs' relative errors add."""
+    g, c = decoupling_solution(model, "mfg"), decoupling_solution(model, "mfc")
+    return payoff_tolerance(J_mfg, dense_tol(g)) / J_mfg + payoff_tolerance(J_mfc, dense_tol(c)) / J_mfc
+
+
 @pytest.mark.parametrize("name", SCENARIO_NAMES)
 def test_poa_at_least_one(name):
-    p = price_of_anarchy(scenario_model(name))
+    model = scenario_model(name)
+    p = price_of_anarchy(model)
     assert p.poa >= 1.0
+    assert p.success and p.n_agents == math.inf and p.policy == "mfg"
+    assert p.J_mfg == p.J_policy == p.mfg.J and p.J_mfc == p.J_social == p.mfc.J
     for b in p.blocks:
-        assert b["poa"] >= 1.0 - 1e3 * RTOL
+        assert b["poa"] >= 1.0 - poa_tolerance(model, b["J_mfg"], b["J_mfc"]), b
 
 
 def test_blocks_add_up_paper():
@@ -211,10 +295,13 @@ def test_blocks_add_up_paper():
     model = scenario_model("paper")
     assert state_blocks(model) == [[0], [1]]
     p = price_of_anarchy(model)
-    assert sum(b["J_mfg"] for b in p.blocks) == pytest.approx(p.J_mfg, rel=1e3 * RTOL)
-    assert sum(b["J_mfc"] for b in p.blocks) == pytest.approx(p.J_mfc, rel=1e3 * RTOL)
+    for concept, J in (("mfg", p.J_mfg), ("mfc", p.J_mfc)):
+        # three adaptive solutions (the whole model and the two blocks), each of size ~J
+        tol = payoff_tolerance(J, *[dense_tol(decoupling_solution(model, concept))] * 3)
+        assert abs(sum(b[f"J_{concept}"] for b in p.blocks) - J) <= tol, concept
     # the LoS is not controlled: the equilibrium and the optimum cost the same there
-    assert p.blocks[1]["poa"] == pytest.approx(1.0, rel=1e3 * RTOL)
+    los = p.blocks[1]
+    assert abs(los["poa"] - 1.0) <= poa_tolerance(model, los["J_mfg"], los["J_mfc"]), los
 
 
 # --------------------------------------------------------------- failures
@@ -227,9 +314,103 @@ def test_riccati_blowup_is_an_error():
         solve(model, concept="mfg", method="decoupling")
 
 
-def test_fixed_point_nonconvergence_is_an_error():
+@pytest.mark.parametrize("method", ["fixed-point", "newton"])
+def test_nonconvergence_is_reported(method):
+    """An iteration stopped by its limit returns success=False (status 1) with the reason."""
+    sol = solve(scenario_model("paper"), concept="mfc", method=method, max_iterations=1)
+    assert not sol.success
+    assert sol.status == STATUS_MAX_ITERATIONS
+    assert "did not converge in 1 iterations" in sol.message
+    assert sol.iterations == 1 and sol.differences.size == 1
+    assert np.isfinite(sol.J)
+    # the same solve with the default limit converges
+    ok = solve(scenario_model("paper"), concept="mfc", method=method, steps=400)
+    assert ok.success and ok.status == STATUS_CONVERGED and "converged" in ok.message
+
+
+@pytest.mark.parametrize("method", ["fixed-point", "newton"])
+def test_nonconvergence_raises_when_asked(method):
     with pytest.raises(SolverError, match="did not converge"):
-        solve(scenario_model("paper"), concept="mfc", method="fixed-point", max_iter=3)
+        solve(scenario_model("paper"), concept="mfc", method=method, max_iterations=1, raise_on_failure=True)
+    p = price_of_anarchy(scenario_model("scalar"), method=method, max_iterations=1)
+    assert not p.success and "did not converge" in p.message
+    with pytest.raises(SolverError, match="did not converge"):
+        price_of_anarchy(scenario_model("scalar"), method=method, max_iterations=1, raise_on_failure=True)
+
+
+def test_max_iter_is_a_deprecated_alias():
+    with pytest.warns(DeprecationWarning, match="max_iterations"):
+        sol = solve(scenario_model("paper"), concept="mfc", method="fixed-point", max_iter=3)
+    assert sol.iterations == 3 and not sol.success
+
+
+# ----------------------------------------------------------- the registry
+def test_registry_contract(all_solutions):
+    """METHODS names the registry; every method's solution states its outcome."""
+    assert METHODS == tuple(SOLVERS) == ("decoupling", "fixed-point", "newton", "direct")
+    for name, entry in SOLVERS.items():
+        assert isinstance(entry, SolverMethod) and entry.name == name
+        assert entry.iterative == ("max_iterations" in entry.options)
+    for (scenario, concept, method), sol in all_solutions.items():
+        assert sol.method == method and sol.concept == concept
+        assert sol.success and sol.status == STATUS_CONVERGED, (scenario, concept, method, sol.message)
+        if SOLVERS[method].iterative:
+            assert sol.iterations == sol.differences.size >= 1
+        else:
+            assert sol.differences.size == 0
+
+
+def test_options_a_method_does_not_take_are_refused():
+    model = scenario_model("scalar")
+    with pytest.raises(SolverError, match="takes no option tol"):
+        solve(model, concept="mfg", method="direct", tol=1e-3)
+    with pytest.raises(SolverError, match="takes no option damping"):
+        solve(model, concept="mfg", method="newton", damping=0.3)
+
+
+def test_default_steps_is_the_documented_policy():
+    assert DEFAULT_STEPS == defaults.SOLVER_STEPS
+    assert solve(scenario_model("scalar"), concept="mfg", method="direct").steps == defaults.SOLVER_STEPS
+
+
+def test_decoupling_solution_is_the_cached_reference():
+    model = scenario_model("paper")
+    assert decoupling_solution(model, "mfg") is decoupling_solution(model, "mfg")
+    assert solve(model, concept="mfg").J == decoupling_solution(model, "mfg").J
+
+
+# -------------------------------------------------------------- tables
+def check_long_schema(df):
+    assert tuple(df.columns) == LONG_COLUMNS
+    assert df["quantity"].dtype == object and df["component"].dtype == object
+    assert df["time"].dtype == np.float64 and df["value"].dtype == np.float64
+    assert str(df["replicate"].dtype) == "Int64"
+
+
+def test_solution_to_pandas_long_schema():
+    model = scenario_model("paper")
+    sol = solve(model, concept="mfc", method="fixed-point", steps=100)
+    df = sol.to_pandas()
+    check_long_schema(df)
+    assert df.attrs["method"] == "fixed-point" and df.attrs["concept"] == "mfc" and df.attrs["success"]
+    assert df.loc[df.quantity == "J", "value"].item() == sol.J
+    assert df.loc[(df.quantity == "J_part") & (df.component == "idiosyncratic"), "value"].item() == sol.J_parts["idiosyncratic"]
+    los = df[(df.quantity == "eta") & (df.component == "los")]
+    np.testing.assert_array_equal(los["time"], sol.times)
+    np.testing.assert_array_equal(los["value"], sol.eta[:, model.state_names.index("los")])
+    row = df[(df.quantity == "phi") & (df.component == "pointing,los") & (df.time == sol.times[7])]
+    assert row["value"].item() == sol.phi[7, 0, 1]
+    assert set(df.loc[df.quantity == "chi", "component"]) == set(model.state_names)
+
+
+def test_poa_to_pandas_long_schema():
+    p = price_of_anarchy(scenario_model("paper"))
+    df = p.to_pandas()
+    check_long_schema(df)
+    assert df.attrs["n_agents"] == math.inf and df.attrs["policy"] == "mfg" and df.attrs["method"] == "decoupling"
+    assert df.loc[(df.quantity == "poa") & (df.component == ""), "value"].item() == p.poa
+    assert df.loc[(df.quantity == "J_social") & (df.component == "los"), "value"].item() == p.blocks[1]["J_mfc"]
+    assert isinstance(p, PriceOfAnarchy)
 
 
 def test_bad_method_and_steps():
@@ -247,7 +428,8 @@ def test_cli_solve_json(root, capsys):
     for key in ("J_mfg", "J_mfc", "poa", "method", "steps"):
         assert key in out
     for concept in ("mfg", "mfc"):
-        assert {"iterations", "residual"} <= set(out[concept])
+        assert {"iterations", "residual", "success", "status", "message"} <= set(out[concept])
+        assert out[concept]["success"] is True and out[concept]["status"] == 0
     ref = solve_dense(scenario_model("paper"), "mfg").J
     assert out["J_mfg"] == pytest.approx(ref, rel=1e-12)
     assert out["poa"] == pytest.approx(out["J_mfg"] / out["J_mfc"])

@@ -57,9 +57,6 @@ CASES = [  # (model, policy, N, seed)
 ]
 IDS = [f"{m}-{p}-N{N}" for m, p, N, _ in CASES]
 
-
-
-
 MODELS = {"paper": paper_model(), "paper-shared": paper_model(shared=True)}
 
 
@@ -113,57 +110,88 @@ def _deviate(case):
     return res, br, exact_cost(md, pol, n_agents=N, steps=STEPS, deviator=br.policy)
 
 
-# --------------------------------------------------------------------------- the suite
-@pytest.mark.parametrize("case", CASES, ids=IDS)
-def test_costs_match_exact_euler_expectation(case):
-    res, ex = _conform(case)
-    z, p = z_pvalue(res.cost, ex.J_population)
-    assert p >= ALPHA, _msg(case, "per-agent cost", z, p, f"MC {res.cost_mean:.6g} vs exact {ex.J_population:.6g}")
-    z, p = z_pvalue(res.cost_agent0, ex.J_agent0)
-    assert p >= ALPHA, _msg(case, "agent-0 cost", z, p, f"MC {res.cost_agent0_mean:.6g} vs exact {ex.J_agent0:.6g}")
+# --------------------------------------------------------------------------- the hypotheses
+#: The hypotheses tested per case, grouped by the test that asserts them.
+GROUPS = {
+    "costs": ("per-agent cost", "agent-0 cost"),
+    "mean": ("E xbar_T (chi-square)", "N E|xbar_T - eta_T|^2"),
+    "tracking": ("E|theta_T|^2", "attenuation at T"),
+    "deviation": ("deviation gain vs eps_N", "best-response cost", "per-agent cost with a deviator"),
+}
 
 
-@pytest.mark.parametrize("case", CASES, ids=IDS)
-def test_empirical_mean_matches_exact_law(case):
+@lru_cache(maxsize=None)
+def pvalues(case):
+    """Every p-value of one case: ``{hypothesis: (statistic, p, detail)}``."""
     res, ex = _conform(case)
+    dev, br, ex_dev = _deviate(case)
     N = case[2]
+    out = {}
+    z, p = z_pvalue(res.cost, ex.J_population)
+    out["per-agent cost"] = (z, p, f"MC {res.cost_mean:.6g} vs exact {ex.J_population:.6g}")
+    z, p = z_pvalue(res.cost_agent0, ex.J_agent0)
+    out["agent-0 cost"] = (z, p, f"MC {res.cost_agent0_mean:.6g} vs exact {ex.J_agent0:.6g}")
     chi, p = chi2_mean_pvalue(res.mean_T, ex.mean[-1], ex.mean_cov[-1])
-    assert p >= ALPHA, _msg(case, "E xbar_T (chi-square)", chi, p)
+    out["E xbar_T (chi-square)"] = (chi, p, "")
     b = ex.mean[-1] - ex.eta[-1]
     Sig = ex.mean_cov[-1]
     V = np.sum((res.mean_T - ex.eta[-1]) ** 2, axis=1)
     var_V = 2.0 * np.sum(Sig * Sig) + 4.0 * b @ Sig @ b
     z, p = z_pvalue_known_var(V, ex.mean_error[-1], var_V)
-    assert p >= ALPHA, _msg(case, "N E|xbar_T - eta_T|^2", z, p,
-                            f"MC {N * V.mean():.5g} vs exact {N * ex.mean_error[-1]:.5g}")
+    out["N E|xbar_T - eta_T|^2"] = (z, p, f"MC {N * V.mean():.5g} vs exact {N * ex.mean_error[-1]:.5g}")
+    z, p = z_pvalue(res.theta_sq_paths[:, -1], ex.theta_msq[-1])
+    out["E|theta_T|^2"] = (z, p, "")
+    z, p = z_pvalue(res.power_paths[:, -1], ex.attenuation[-1])
+    out["attenuation at T"] = (z, p, "")
+    gain = res.cost_agent0 - dev.cost_agent0  # same seed: common random numbers
+    z, p = z_pvalue(gain, br.epsilon)
+    out["deviation gain vs eps_N"] = (z, p, f"MC {gain.mean():.5g} vs exact {br.epsilon:.5g}")
+    z, p = z_pvalue(dev.cost_agent0, br.J_best)
+    out["best-response cost"] = (z, p, "")
+    z, p = z_pvalue(dev.cost, ex_dev.J_population)
+    out["per-agent cost with a deviator"] = (z, p, "")
+    return out
+
+
+def assert_group(case, group):
+    got = pvalues(case)
+    for what in GROUPS[group]:
+        stat, p, detail = got[what]
+        assert p >= ALPHA, _msg(case, what, stat, p, detail)
+
+
+# --------------------------------------------------------------------------- the suite
+@pytest.mark.parametrize("case", CASES, ids=IDS)
+def test_costs_match_exact_euler_expectation(case):
+    assert_group(case, "costs")
+
+
+@pytest.mark.parametrize("case", CASES, ids=IDS)
+def test_empirical_mean_matches_exact_law(case):
+    assert_group(case, "mean")
 
 
 @pytest.mark.parametrize("case", CASES, ids=IDS)
 def test_tracking_error_and_power_match_exact(case):
     res, ex = _conform(case)
-    assert res.save_times[-1] == pytest.approx(ex.times[-1])
-    z, p = z_pvalue(res.theta_sq_paths[:, -1], ex.theta_msq[-1])
-    assert p >= ALPHA, _msg(case, "E|theta_T|^2", z, p)
-    z, p = z_pvalue(res.power_paths[:, -1], ex.attenuation[-1])
-    assert p >= ALPHA, _msg(case, "attenuation at T", z, p)
+    assert res.save_times[-1] == pytest.approx(ex.times[-1]), f"seed={case[3]}: saved at {res.save_times[-1]}"
+    assert_group(case, "tracking")
 
 
 @pytest.mark.parametrize("case", CASES, ids=IDS)
 def test_deviation_gain_matches_exact_exploitability(case):
-    conform, _ = _conform(case)
-    dev, br, ex_dev = _deviate(case)
-    gain = conform.cost_agent0 - dev.cost_agent0  # same seed: common random numbers
-    z, p = z_pvalue(gain, br.epsilon)
-    assert p >= ALPHA, _msg(case, "deviation gain vs eps_N", z, p, f"MC {gain.mean():.5g} vs exact {br.epsilon:.5g}")
-    z, p = z_pvalue(dev.cost_agent0, br.J_best)
-    assert p >= ALPHA, _msg(case, "best-response cost", z, p)
-    z, p = z_pvalue(dev.cost, ex_dev.J_population)
-    assert p >= ALPHA, _msg(case, "per-agent cost with a deviator", z, p)
+    assert_group(case, "deviation")
 
 
-def test_hypothesis_count_is_the_stated_one():
-    """Bonferroni is only as good as the count: 9 p-values per case."""
-    assert N_HYPOTHESES == 9 * len(CASES)
+def test_bonferroni_count_is_the_number_of_pvalues_computed():
+    """Bonferroni is only as good as its count: N_HYPOTHESES must be the p-values actually
+    computed over all cases, and every one of them must be asserted by some test."""
+    computed = [what for case in CASES for what in pvalues(case)]
+    assert len(computed) == N_HYPOTHESES, f"{len(computed)} p-values computed, Bonferroni divides by {N_HYPOTHESES}"
+    asserted = [what for names in GROUPS.values() for what in names]
+    assert len(asserted) == len(set(asserted)), f"a hypothesis is asserted twice: {asserted}"
+    for case in CASES:
+        assert set(pvalues(case)) == set(asserted), f"case {case}: computed {sorted(pvalues(case))}, asserted {asserted}"
 
 
 def test_the_suite_has_power_against_a_discretization_bias():

@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from ..meanfield import DEFAULT_STEPS, METHODS, price_of_anarchy
+from ..defaults import SOLVER_STEPS, solver_steps
+from ..meanfield import METHODS, price_of_anarchy
 from ._common import dump_json, load, positive_int
 
 
@@ -13,7 +14,7 @@ def register(sub):
     p.add_argument("scenario", help="scenario TOML file, e.g. scenarios/paper.toml")
     p.add_argument("--method", choices=METHODS, default="decoupling", help="solution method (default: decoupling)")
     p.add_argument("--steps", type=positive_int, default=None,
-                   help=f"time grid intervals K (default: the scenario's [solver] steps, else {DEFAULT_STEPS})")
+                   help=f"time grid intervals K (default: the scenario's [solver] steps, else {SOLVER_STEPS})")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--plot", metavar="PATH", help="write eta/chi and iterate-difference curves to this PNG")
     p.set_defaults(func=run)
@@ -22,7 +23,7 @@ def register(sub):
 def _summary(sol):
     return {
         "J": sol.J, "J_parts": sol.J_parts, "iterations": sol.iterations, "residual": sol.residual,
-        "success": sol.success, "message": sol.message, "eta_T": sol.eta[-1], "chi_0": sol.chi[0],
+        "success": sol.success, "status": sol.status, "message": sol.message, "eta_T": sol.eta[-1], "chi_0": sol.chi[0],
         "phi_0": sol.phi[0], "differences": sol.differences,
     }
 
@@ -30,8 +31,9 @@ def _summary(sol):
 def run(args) -> int:
     scenario = load(args.scenario)
     model = scenario.model
-    steps = args.steps or int(scenario.solver.get("steps", DEFAULT_STEPS))
-    poa = price_of_anarchy(model, method=args.method, steps=steps)
+    steps = solver_steps(args.steps, scenario)
+    # an unconverged iteration is an error here (exit status 2), not a number to print
+    poa = price_of_anarchy(model, method=args.method, steps=steps, raise_on_failure=True)
     if args.plot:
         import matplotlib
 

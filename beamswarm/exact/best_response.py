@@ -32,6 +32,7 @@ from scipy.integrate import solve_ivp
 
 from ..errors import SolverError
 from ..policy import AffinePolicy
+from ..tables import LongTable
 from . import _lq
 from ._coupled import Coupled
 from ._gains import evaluator
@@ -67,6 +68,9 @@ class BestResponse:
         ``"continuous"`` or ``"euler"``.
     steps : int or None
     nfev : int
+
+    A failed Riccati or regret integration raises :class:`~beamswarm.errors.SolverError`:
+    a returned result is always a solved one (hence no ``success`` field).
     """
 
     policy: AffinePolicy
@@ -79,18 +83,15 @@ class BestResponse:
     method: str
     steps: int | None
     nfev: int
-    success: bool = True
-    message: str = ""
 
     def to_pandas(self):
-        """Long format: one row per scalar."""
-        import pandas as pd
-
-        return pd.DataFrame([
-            {"quantity": q, "value": getattr(self, q), "population": self.population,
-             "n_agents": self.n_agents, "method": self.method, "steps": self.steps}
-            for q in ("J_best", "J_conform", "epsilon", "epsilon_difference")
-        ])
+        """Long table (:data:`beamswarm.tables.LONG_COLUMNS`): scalars ``J_best``, ``J_conform``,
+        ``epsilon``, ``epsilon_difference``. ``attrs``: ``policy`` (the best response's
+        name), ``population``, ``n_agents``, ``method``, ``steps``."""
+        table = LongTable().scalars({q: getattr(self, q) for q in ("J_best", "J_conform", "epsilon",
+                                                                      "epsilon_difference")})
+        return table.frame(policy=self.policy.name, population=self.population, n_agents=self.n_agents,
+                           method=self.method, steps=self.steps)
 
 
 def _problem(model, cp: Coupled):

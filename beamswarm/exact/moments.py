@@ -38,6 +38,7 @@ from scipy.integrate import solve_ivp
 
 from ..errors import ModelError, SolverError
 from ..policy import AffinePolicy, resolve_policy
+from ..tables import LongTable, output_names
 from ._coupled import Coupled
 from . import _kernels as _k
 from ._gains import evaluator
@@ -105,8 +106,11 @@ class ExactCost:
         Mean and covariance of ``xi = (x^0, xbar^{-0})``, agent 0 and the others' mean.
     deviation_cov : ndarray (nt, n, n)
         Covariance ``Y`` of one other agent's deviation ``x^i - xbar^{-0}`` (its mean is 0).
-    success, message
-        Solver outcome.
+    state_names : tuple of str
+        The model's state names (components of ``mean``, ``eta``, ``agent0_mean``).
+
+    A failed integration raises :class:`~beamswarm.errors.SolverError`: a returned result
+    is always a solved one (hence no ``success`` field).
     """
 
     J_population: float
@@ -134,8 +138,7 @@ class ExactCost:
     xi_mean: np.ndarray = field(repr=False)
     xi_cov: np.ndarray = field(repr=False)
     deviation_cov: np.ndarray = field(repr=False)
-    success: bool = True
-    message: str = ""
+    state_names: tuple = ()
 
     def plot(self, ax=None, **kw):
         """Exact mean of the empirical mean with its band (:func:`beamswarm.plotting.plot_exact`)."""
@@ -144,32 +147,26 @@ class ExactCost:
         return plot_exact(self, ax, **kw)
 
     def to_pandas(self):
-        """Long format: one row per (quantity, time, component) with a ``value``."""
-        import pandas as pd
+        """Long table (:data:`beamswarm.tables.LONG_COLUMNS`).
 
-        rows = []
-        for name in ("J_population", "J_agent0", "J_others"):
-            rows.append({"quantity": name, "time": np.nan, "component": "", "value": getattr(self, name)})
-        frames = [pd.DataFrame(rows)]
-        series = {
-            "mean": self.mean, "eta": self.eta, "agent0_mean": self.agent0_mean,
-            "theta_mean": self.theta_mean, "theta_mean_agent0": self.theta_mean_agent0,
-            "mean_error": self.mean_error, "theta_msq": self.theta_msq,
-            "theta_msq_agent0": self.theta_msq_agent0, "attenuation": self.attenuation,
-            "attenuation_agent0": self.attenuation_agent0,
-        }
-        for name, arr in series.items():
-            arr = np.asarray(arr)
-            arr2 = arr.reshape(arr.shape[0], -1)
-            for j in range(arr2.shape[1]):
-                frames.append(pd.DataFrame({
-                    "quantity": name, "time": self.times,
-                    "component": str(j) if arr.ndim > 1 else "", "value": arr2[:, j],
-                }))
-        df = pd.concat(frames, ignore_index=True)
-        df["method"] = self.method
-        df["n_agents"] = self.n_agents
-        return df
+        Scalars ``J_population``, ``J_agent0``, ``J_others``; series on :attr:`times`:
+        ``mean``, ``eta``, ``agent0_mean`` by state name, ``theta_mean`` and
+        ``theta_mean_agent0`` by output name (``theta1 ..``), and ``mean_error``,
+        ``theta_msq``, ``theta_msq_agent0``, ``attenuation``, ``attenuation_agent0``
+        (component ``""``). ``attrs``: ``method``, ``n_agents``, ``steps``, ``policy``,
+        ``deviator``.
+        """
+        names = self.state_names
+        outputs = output_names(self.theta_mean.shape[1])
+        table = LongTable().scalars({q: getattr(self, q) for q in ("J_population", "J_agent0", "J_others")})
+        for q in ("mean", "eta", "agent0_mean"):
+            table.series(q, self.times, getattr(self, q), names)
+        for q in ("theta_mean", "theta_mean_agent0"):
+            table.series(q, self.times, getattr(self, q), outputs)
+        for q in ("mean_error", "theta_msq", "theta_msq_agent0", "attenuation", "attenuation_agent0"):
+            table.series(q, self.times, getattr(self, q))
+        return table.frame(method=self.method, n_agents=self.n_agents, steps=self.steps, policy=self.policy,
+                           deviator=self.deviator)
 
 
 # ------------------------------------------------------------------ shared pieces
@@ -214,7 +211,7 @@ def _assemble(model, cp: Coupled, times, mu, P, Y, eta, J0, J1, **info) -> Exact
         times=times, mean=mean, mean_cov=mean_cov, eta=eta, mean_error=mean_error,
         agent0_mean=x0m, theta_mean=theta_mean, theta_msq=theta_msq,
         theta_mean_agent0=th0, theta_msq_agent0=msq0, attenuation=attenuation, attenuation_agent0=att0,
-        xi_mean=mu, xi_cov=P, deviation_cov=Y, **info,
+        xi_mean=mu, xi_cov=P, deviation_cov=Y, state_names=tuple(model.state_names), **info,
     )
 
 
@@ -272,7 +269,6 @@ def _continuous(model, cp: Coupled, pop, dev, times) -> ExactCost:
         model, cp, times, mu, P, Yc, eta, yT[-2] + t0, yT[-1] + t1,
         method="continuous", n_agents=cp.N, steps=None, policy=pop.name,
         deviator=None if dev is None else dev.name, n_unknowns=size, nfev=int(sol.nfev),
-        success=bool(sol.success), message=str(sol.message),
     )
 
 

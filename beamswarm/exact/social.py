@@ -33,7 +33,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..meanfield.poa import PriceOfAnarchy
 from ..policy import AffinePolicy
+from ..tables import LongTable
 from . import _lq
 from ._coupled import agent_fractions
 from .moments import as_policy, check_steps, exact_cost
@@ -57,6 +59,9 @@ class SocialOptimum:
         ``"continuous"`` or ``"euler"``.
     steps : int or None
     nfev : int
+
+    A failed Riccati integration raises :class:`~beamswarm.errors.SolverError`: a returned
+    result is always a solved one (hence no ``success`` field).
     """
 
     J: float
@@ -67,18 +72,13 @@ class SocialOptimum:
     method: str
     steps: int | None
     nfev: int
-    success: bool = True
-    message: str = ""
 
     def to_pandas(self):
-        """Long format: one row per scalar."""
-        import pandas as pd
-
-        return pd.DataFrame([
-            {"quantity": q, "value": getattr(self, q), "n_agents": self.n_agents,
-             "method": self.method, "steps": self.steps}
-            for q in ("J", "J_mean", "J_deviation")
-        ])
+        """Long table (:data:`beamswarm.tables.LONG_COLUMNS`): scalars ``J``, ``J_mean``,
+        ``J_deviation``. ``attrs``: ``policy`` (the optimum's name), ``n_agents``, ``method``,
+        ``steps``."""
+        table = LongTable().scalars({q: getattr(self, q) for q in ("J", "J_mean", "J_deviation")})
+        return table.frame(policy=self.policy.name, n_agents=self.n_agents, method=self.method, steps=self.steps)
 
 
 def _problems(model, N, eps, w0):
@@ -151,8 +151,21 @@ def social_optimum(model, *, n_agents, steps=None) -> SocialOptimum:
                          steps=steps, nfev=sols[0].nfev + sols[1].nfev)
 
 
-def price_of_anarchy(model, policy="mfg", *, n_agents, steps=None) -> float:
-    """``PoA_N = J^N(policy) / J^N_soc`` (continuous, or Euler at ``steps``)."""
+def price_of_anarchy(model, policy="mfg", *, n_agents, steps=None) -> PriceOfAnarchy:
+    """``PoA_N = J^N(policy) / J^N_soc`` (continuous, or Euler at ``steps``).
+
+    Returns
+    -------
+    PriceOfAnarchy
+        The same type as the mean field limit's :func:`beamswarm.meanfield.price_of_anarchy`:
+        ``J_policy = J^N(policy)`` (:func:`exact_cost`, per-agent average),
+        ``J_social = J^N_soc`` (:func:`social_optimum`), ``n_agents = N``, ``method``
+        ``"continuous"`` or ``"euler"``, with the two results in ``cost`` and ``social``.
+    """
     pol = as_policy(model, policy)
-    J = exact_cost(model, pol, n_agents=n_agents, steps=steps).J_population
-    return J / social_optimum(model, n_agents=n_agents, steps=steps).J
+    cost = exact_cost(model, pol, n_agents=n_agents, steps=steps)
+    social = social_optimum(model, n_agents=n_agents, steps=steps)
+    J = cost.J_population
+    return PriceOfAnarchy(poa=J / social.J, J_policy=J, J_social=social.J, n_agents=social.n_agents, policy=pol.name,
+                          method=social.method, steps=steps, success=True, message="exact (no iteration)",
+                          cost=cost, social=social)

@@ -34,7 +34,9 @@ class DenseSolution:
     ``phi(t)``, ``K(t)`` (decoupling ``chi = K eta``), ``eta(t)`` and ``chi(t)`` accept a
     scalar or an array of times. Payoff parts: ``mean_part``, ``idiosyncratic`` (noise and
     initial spread), ``common`` (common-noise fluctuation of the mean under the
-    measured-mean feedback).
+    measured-mean feedback). ``rtol``, ``atol_backward`` and ``atol_forward`` are the
+    tolerances the two integrations ran at (DOP853 keeps each local error below
+    ``atol + rtol |y|``).
     """
 
     concept: str
@@ -46,6 +48,9 @@ class DenseSolution:
     idiosyncratic: float
     common: float
     nfev: int
+    rtol: float
+    atol_backward: float
+    atol_forward: float
 
     @property
     def J(self) -> float:
@@ -143,7 +148,7 @@ def solve_dense(model, concept: str) -> DenseSolution:
     return DenseSolution(
         concept=concept, backward=dense_b, forward=fsol.sol, n=n, zeta0_det=float(zeta0),
         mean_part=float(mean_part), idiosyncratic=float(idio), common=float(common),
-        nfev=int(bsol.nfev + fsol.nfev),
+        nfev=int(bsol.nfev + fsol.nfev), rtol=RTOL, atol_backward=RTOL * scale_b, atol_forward=RTOL * scale_f,
     )
 
 
@@ -153,5 +158,8 @@ def _cached(model_id, model, concept):
 
 
 def dense(model, concept: str) -> DenseSolution:
-    """Cached :func:`solve_dense` (models are immutable, so caching by identity is safe)."""
+    """Cached :func:`solve_dense` (models are immutable, so caching by identity is safe).
+
+    Public callers use :func:`beamswarm.meanfield.decoupling_solution` (the same cache).
+    """
     return _cached(id(model), model, concept)

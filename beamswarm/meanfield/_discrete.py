@@ -24,6 +24,13 @@ from ..errors import SolverError
 from . import _equations as eq
 from . import _kernels
 
+#: Status codes of the iterative methods (see :mod:`beamswarm.meanfield.solve`).
+STATUS_CONVERGED = 0
+STATUS_MAX_ITERATIONS = 1
+STATUS_STALLED = 2
+#: The fixed-point iteration gives up when its damping falls below this.
+DAMPING_FLOOR = 1e-6
+
 
 def coefficient_stacks(model, concept, phi):
     """``a_i, b_i, M_i`` on the grid from ``phi_i`` (arrays (K+1, n, n))."""
@@ -120,7 +127,8 @@ def solve_direct(model, concept, h, phi, coefficients=None):
     if not np.all(np.isfinite(z)):
         raise SolverError(f"{concept.upper()} direct solve: the discrete forward-backward system is singular")
     z = z.reshape(phi.shape[0], 2, model.n)
-    return z[:, 0, :].copy(), z[:, 1, :].copy(), {"iterations": 1, "differences": np.array([])}
+    return z[:, 0, :].copy(), z[:, 1, :].copy(), {"iterations": 1, "differences": np.array([]),
+                                                  "status": STATUS_CONVERGED, "message": "solved (one sparse LU solve)"}
 
 
 # ---------------------------------------------------------------- fixed point
@@ -155,13 +163,17 @@ def _sweeps(model, concept, h, phi):
     return forward, backward
 
 
-def solve_fixed_point(model, concept, h, phi, *, damping=0.5, tol=1e-11, max_iter=5000):
+def solve_fixed_point(model, concept, h, phi, *, damping=0.5, tol=1e-11, max_iterations=5000):
     """Damped Picard iteration on the mean flow.
 
     ``eta^{j+1} = (1 - w) eta^j + w F(eta^j)``, where ``F`` solves the backward equation for
     ``chi`` given ``eta`` and then the forward equation for ``eta`` given ``chi``. If the
     iterate difference grows, the damping ``w`` is halved (the map's Jacobian may have
     eigenvalues far left of 1, where only small ``w`` contracts).
+
+    Stops when ``d_j <= tol (1 + |(eta, chi)|)`` (status 0), after ``max_iterations``
+    (status 1) or when ``w`` falls below :data:`DAMPING_FLOOR` (status 2); the last iterate
+    is returned in every case. A non-finite iterate raises :class:`SolverError`.
     """
     forward, backward = _sweeps(model, concept, h, phi)
     Kp1 = phi.shape[0]
@@ -170,7 +182,8 @@ def solve_fixed_point(model, concept, h, phi, *, damping=0.5, tol=1e-11, max_ite
     w = float(damping)
     diffs = []
     scale = l2_norm(h, eta)
-    for it in range(1, max_iter + 1):
+    status = STATUS_MAX_ITERATIONS
+    for it in range(1, max_iterations + 1):
         eta_new = (1.0 - w) * eta + w * forward(chi)
         chi_new = backward(eta_new)
         d = l2_norm(h, eta_new - eta, chi_new - chi)
@@ -180,15 +193,24 @@ def solve_fixed_point(model, concept, h, phi, *, damping=0.5, tol=1e-11, max_ite
         eta, chi = eta_new, chi_new
         scale = max(scale, l2_norm(h, eta, chi))
         if d <= tol * (1.0 + scale):
-            return eta, chi, {"iterations": it, "differences": np.array(diffs), "damping": w}
+            status = STATUS_CONVERGED
+            break
         if it > 1 and d > diffs[-2]:
             w *= 0.5
-            if w < 1e-6:
+            if w < DAMPING_FLOOR:
+                status = STATUS_STALLED
                 break
-    raise SolverError(
-        f"{concept.upper()} fixed-point iteration did not converge in {len(diffs)} iterations "
-        f"(last iterate difference {diffs[-1]:.3g}, damping {w:.3g}); try --method direct or newton"
-    )
+    last = diffs[-1] if diffs else float("nan")
+    if status == STATUS_CONVERGED:
+        message = f"converged in {len(diffs)} iterations (last iterate difference {last:.3g}, relative tolerance {tol:.0e})"
+    elif status == STATUS_STALLED:
+        message = (f"{concept.upper()} fixed-point iteration stalled after {len(diffs)} iterations: the damping fell "
+                   f"below {DAMPING_FLOOR:g} (last iterate difference {last:.3g}); try method 'direct' or 'newton'")
+    else:
+        message = (f"{concept.upper()} fixed-point iteration did not converge in {len(diffs)} iterations "
+                   f"(last iterate difference {last:.3g}, damping {w:.3g}); try method 'direct' or 'newton'")
+    return eta, chi, {"iterations": len(diffs), "differences": np.array(diffs), "damping": w,
+                      "status": status, "message": message}
 
 
 # --------------------------------------------------------------------- Newton
@@ -238,7 +260,7 @@ def riccati_initial_guess(model, K):
     return phi
 
 
-def solve_newton(model, concept, h, K, *, tol=1e-12, max_iter=50):
+def solve_newton(model, concept, h, K, *, tol=1e-12, max_iterations=50):
     """Newton's method on the whole discretized system (phi, eta, chi) at once.
 
     Unknowns per node ``[vec(phi_i), eta_i, chi_i]`` (row-major vec); equations: the
@@ -246,6 +268,10 @@ def solve_newton(model, concept, h, K, *, tol=1e-12, max_iter=50):
     The Riccati equation makes the system nonlinear; each Newton step is one sparse banded
     solve. The start is an explicit Euler march of the Riccati equation, ``eta = x0`` and
     ``chi = 0``; a backtracking line search on the residual norm guards the first steps.
+
+    Stops when the iterate difference ``d_j <= tol (1 + |(phi, eta, chi)|)`` (status 0) or
+    after ``max_iterations`` (status 1, the last iterate is returned). A singular Jacobian
+    or a non-finite iterate raises :class:`SolverError`.
     """
     n = model.n
     nn = n * n
@@ -324,7 +350,8 @@ def solve_newton(model, concept, h, K, *, tol=1e-12, max_iter=50):
     F = residual(z)
     fnorm = np.linalg.norm(F)
     diffs = []
-    for it in range(1, max_iter + 1):
+    status = STATUS_MAX_ITERATIONS
+    for it in range(1, max_iterations + 1):
         dz = spla.spsolve(jacobian(z), -F)
         if not np.all(np.isfinite(dz)):
             raise SolverError(f"{concept.upper()} Newton: singular Jacobian at iteration {it}")
@@ -344,9 +371,14 @@ def solve_newton(model, concept, h, K, *, tol=1e-12, max_iter=50):
         diffs.append(d)
         z, F, fnorm = z_new, F_new, fn_new
         if d <= tol * (1.0 + l2_norm(h, eta_n, chi_n, phi_n)):
-            phi, eta, chi = unpack(z)
-            return phi.copy(), eta.copy(), chi.copy(), {"iterations": it, "differences": np.array(diffs)}
-    raise SolverError(
-        f"{concept.upper()} Newton did not converge in {max_iter} iterations "
-        f"(last iterate difference {diffs[-1] if diffs else float('nan'):.3g})"
-    )
+            status = STATUS_CONVERGED
+            break
+    last = diffs[-1] if diffs else float("nan")
+    if status == STATUS_CONVERGED:
+        message = f"converged in {len(diffs)} iterations (last iterate difference {last:.3g}, relative tolerance {tol:.0e})"
+    else:
+        message = (f"{concept.upper()} Newton did not converge in {len(diffs)} iterations "
+                   f"(last iterate difference {last:.3g})")
+    phi, eta, chi = unpack(z)
+    return phi.copy(), eta.copy(), chi.copy(), {"iterations": len(diffs), "differences": np.array(diffs),
+                                                "status": status, "message": message}

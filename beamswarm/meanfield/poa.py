@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..model import LQModel
+from ..tables import LongTable
 from .solve import MeanFieldSolution, solve
 
 
@@ -66,43 +68,110 @@ def block_model(model, idx) -> LQModel:
 
 @dataclass(frozen=True)
 class PriceOfAnarchy:
-    """Both solutions and ``PoA = J_MFG / J_MFC`` (overall and per block)."""
+    """``PoA = J_policy / J_social``: the cost of a non-cooperative policy over the social optimum.
 
-    mfg: MeanFieldSolution
-    mfc: MeanFieldSolution
+    One type for the mean field limit (:func:`price_of_anarchy` here, ``n_agents = inf``) and
+    for finite N (:func:`beamswarm.exact.price_of_anarchy`).
+
+    Attributes
+    ----------
+    poa : float
+        ``J_policy / J_social`` (``>= 1`` up to solver error).
+    J_policy : float
+        Per-agent cost of ``policy``: in the limit the MFG equilibrium payoff ``J_MFG``; at
+        finite N the exact ``J^N(policy)``.
+    J_social : float
+        Per-agent social optimum: ``J_MFC`` in the limit, ``J^N_soc`` at finite N.
+    n_agents : float
+        ``N``; ``math.inf`` for the mean field limit.
+    policy : str
+        The non-cooperative policy (``"mfg"`` in the limit: the equilibrium).
+    method : str
+        The mean field method (limit), or ``"continuous"`` / ``"euler"`` (finite N).
+    steps : int or None
+        Grid intervals of the mean field solve, or the Euler steps at finite N (None: continuous).
+    blocks : tuple of dict
+        Limit only, when the model splits into uncoupled blocks (:func:`state_blocks`): per
+        block ``states`` (indices), ``names``, ``J_mfg``, ``J_mfc``, ``poa``.
+    success : bool
+        Every solve behind the numbers succeeded; ``message`` says which did not.
+    message : str
+    mfg, mfc : MeanFieldSolution or None
+        The two mean field solutions (limit only).
+    cost, social : ExactCost, SocialOptimum or None
+        The exact finite-N results (finite N only).
+    """
+
     poa: float
-    blocks: tuple  # of dicts: states, names, J_mfg, J_mfc, poa
+    J_policy: float
+    J_social: float
+    n_agents: float
+    policy: str
+    method: str
+    steps: int | None
+    success: bool
+    message: str
+    blocks: tuple = ()
+    mfg: MeanFieldSolution | None = None
+    mfc: MeanFieldSolution | None = None
+    cost: object = None
+    social: object = None
 
     @property
     def J_mfg(self) -> float:
-        return self.mfg.J
+        """Alias of :attr:`J_policy` (the name in the mean field limit)."""
+        return self.J_policy
 
     @property
     def J_mfc(self) -> float:
-        return self.mfc.J
+        """Alias of :attr:`J_social` (the name in the mean field limit)."""
+        return self.J_social
 
     def to_pandas(self):
-        import pandas as pd
+        """Long table (:data:`beamswarm.tables.LONG_COLUMNS`).
 
-        rows = [{"block": "all", "J_mfg": self.J_mfg, "J_mfc": self.J_mfc, "poa": self.poa}]
-        rows += [{"block": "+".join(b["names"]), "J_mfg": b["J_mfg"], "J_mfc": b["J_mfc"], "poa": b["poa"]} for b in self.blocks]
-        return pd.DataFrame(rows)
+        Scalars ``poa``, ``J_policy``, ``J_social``: component ``""`` for the whole model and
+        the block's state names joined by ``+`` for each block. ``attrs``: ``n_agents``,
+        ``policy``, ``method``, ``steps``, ``success``.
+        """
+        table = LongTable().scalars({"poa": self.poa, "J_policy": self.J_policy, "J_social": self.J_social})
+        for b in self.blocks:
+            table.scalars({"poa": b["poa"], "J_policy": b["J_mfg"], "J_social": b["J_mfc"]}, "+".join(b["names"]))
+        return table.frame(n_agents=self.n_agents, policy=self.policy, method=self.method, steps=self.steps,
+                           success=self.success)
 
 
-def price_of_anarchy(model, *, method: str = "decoupling", steps: int | None = None, **kw) -> PriceOfAnarchy:
-    """Solve both concepts with ``method`` and form ``PoA = J_MFG / J_MFC``.
+def _outcome(solutions):
+    failed = [f"{s.concept.upper()} {s.method}: {s.message}" for s in solutions if not s.success]
+    return not failed, "; ".join(failed) if failed else "all solves succeeded"
+
+
+def price_of_anarchy(model, *, method: str = "decoupling", steps: int | None = None, **options) -> PriceOfAnarchy:
+    """Solve both concepts with ``method`` and form ``PoA = J_MFG / J_MFC`` (mean field limit).
 
     When the model splits into uncoupled blocks (:func:`state_blocks`) each block is solved
     on its own as well and its PoA reported; the block payoffs add up to the total.
+    ``options`` (``tol``, ``max_iterations``, ``damping``, ``raise_on_failure``) go to
+    :func:`~beamswarm.meanfield.solve` unchanged.
+
+    Returns
+    -------
+    PriceOfAnarchy
+        With ``n_agents = inf``, ``policy = "mfg"``, ``mfg`` and ``mfc`` set.
     """
-    mfg = solve(model, concept="mfg", method=method, steps=steps, **kw)
-    mfc = solve(model, concept="mfc", method=method, steps=steps, **kw)
+    mfg = solve(model, concept="mfg", method=method, steps=steps, **options)
+    mfc = solve(model, concept="mfc", method=method, steps=steps, **options)
+    solutions = [mfg, mfc]
     blocks = []
     parts = state_blocks(model)
     if len(parts) > 1:
         for idx in parts:
             sub = block_model(model, idx)
-            g = solve(sub, concept="mfg", method=method, steps=steps, **kw)
-            c = solve(sub, concept="mfc", method=method, steps=steps, **kw)
+            g = solve(sub, concept="mfg", method=method, steps=steps, **options)
+            c = solve(sub, concept="mfc", method=method, steps=steps, **options)
+            solutions += [g, c]
             blocks.append({"states": tuple(idx), "names": sub.state_names, "J_mfg": g.J, "J_mfc": c.J, "poa": g.J / c.J})
-    return PriceOfAnarchy(mfg=mfg, mfc=mfc, poa=mfg.J / mfc.J, blocks=tuple(blocks))
+    success, message = _outcome(solutions)
+    return PriceOfAnarchy(poa=mfg.J / mfc.J, J_policy=mfg.J, J_social=mfc.J, n_agents=math.inf, policy="mfg",
+                          method=method, steps=mfg.steps, success=success, message=message, blocks=tuple(blocks),
+                          mfg=mfg, mfc=mfc)

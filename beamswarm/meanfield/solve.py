@@ -1,6 +1,7 @@
 """Mean field solvers: the MFG (Nash) and MFC (social optimum) solution by four methods.
 
-Every method returns a :class:`MeanFieldSolution` on the grid ``t_i = i T/K``:
+The methods live in the registry :data:`SOLVERS` (name -> :class:`SolverMethod`, like
+scipy's ``solve_ivp`` METHODS); :data:`METHODS` is the tuple of their names.
 
 ``decoupling``
     ``chi = K(t) eta`` with the non-symmetric Riccati equation for ``K``; adaptive
@@ -11,6 +12,38 @@ Every method returns a :class:`MeanFieldSolution` on the grid ``t_i = i T/K``:
     Newton's method on the whole discretized system, Riccati equation included.
 ``direct``
     one sparse LU solve of the discretized forward-backward system.
+
+The solver contract
+-------------------
+A method is a function ``method(model, concept, times, reference, **options)`` returning a
+:class:`MethodOutput`; :func:`solve` validates the arguments, builds the grid
+``t_i = i T/K`` (``K = steps``, default :data:`beamswarm.defaults.SOLVER_STEPS`), passes the
+cached dense decoupling solution as ``reference`` (its ``phi`` for the fixed-point and
+direct methods, its common-noise payoff for all), and assembles the
+:class:`MeanFieldSolution`. The fields mean, for every method:
+
+``iterations``
+    iterations performed (0 for ``decoupling``, 1 for the single ``direct`` solve);
+``differences``
+    ``d_j``, the discrete L2-in-time norm ``sqrt(h sum_i |y^j_i - y^{j-1}_i|^2)`` of
+    consecutive iterates (``eta, chi`` for fixed-point; ``phi, eta, chi`` for Newton);
+    empty for non-iterative methods. An iterative method stops at the first ``j`` with
+    ``d_j <= tol (1 + |y^j|)``;
+``residual``
+    largest scaled residual of the method's own equations at the returned solution
+    (discrete Crank-Nicolson equations for the grid methods, the ODEs in integral form by
+    Simpson's rule for ``decoupling``);
+``status``
+    :data:`STATUS_CONVERGED` (0): solved, or the stopping rule was met;
+    :data:`STATUS_MAX_ITERATIONS` (1): ``max_iterations`` reached first;
+    :data:`STATUS_STALLED` (2): the fixed-point damping fell below its floor;
+``success``
+    ``status == 0``; ``message`` says what happened in words.
+
+A method that cannot return a finite solution (a Riccati blow-up, a singular system, a
+diverging iterate) raises :class:`~beamswarm.errors.SolverError` instead; so does
+:func:`solve` with ``raise_on_failure=True`` when ``success`` is False. By default it
+returns the unconverged last iterate with ``success=False``.
 
 The payoff per agent is
 
@@ -25,17 +58,24 @@ measured-mean feedback; it is zero without common noise. See docs/mathematics.md
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Callable
 
 import numpy as np
 from scipy.integrate import trapezoid
 
+from .. import defaults
 from ..errors import SolverError
-from . import _continuous, _discrete
+from ..tables import LongTable
+from . import _discrete
 from . import _equations as eq
+from ._discrete import STATUS_CONVERGED, STATUS_MAX_ITERATIONS, STATUS_STALLED
+from .decoupling import decoupling_solution
 
-METHODS = ("decoupling", "fixed-point", "newton", "direct")
-DEFAULT_STEPS = 2000
+#: Deprecated alias of :data:`beamswarm.defaults.SOLVER_STEPS`.
+DEFAULT_STEPS = defaults.SOLVER_STEPS
 
 
 @dataclass(frozen=True)
@@ -57,13 +97,13 @@ class MeanFieldSolution:
         Payoff per agent (MFG: equilibrium cost; MFC: social optimum per agent).
     J_parts : dict
         ``mean``, ``idiosyncratic`` and ``common`` parts of ``J``.
-    iterations : int
-    differences : ndarray
-        L2-in-time norm of consecutive iterate differences (empty for non-iterative methods).
-    residual : float
-        Largest scaled residual of the method's own equations at its solution.
-    success : bool
-    message : str
+    iterations, differences, residual, status, success, message
+        As in the solver contract (:mod:`beamswarm.meanfield.solve`).
+    state_names : tuple of str
+        The model's state names (components of ``eta`` and ``chi``).
+    info : dict
+        Method-specific extras (``nfev`` of the decoupling integration, the final
+        ``damping`` of the fixed point).
     """
 
     concept: str
@@ -77,8 +117,10 @@ class MeanFieldSolution:
     iterations: int
     differences: np.ndarray
     residual: float
-    success: bool = True
-    message: str = ""
+    status: int
+    success: bool
+    message: str
+    state_names: tuple
     info: dict = field(default_factory=dict)
 
     @property
@@ -91,23 +133,72 @@ class MeanFieldSolution:
         return RB @ self.phi, self.chi @ RB.T
 
     def to_pandas(self):
-        """Long table: columns ``concept, method, time, variable, component, value``."""
-        import pandas as pd
+        """Long table (:data:`beamswarm.tables.LONG_COLUMNS`).
 
-        n = self.eta.shape[1]
-        frames = []
-        for var, arr in (("eta", self.eta), ("chi", self.chi)):
-            for c in range(n):
-                frames.append(pd.DataFrame({"time": self.times, "variable": var, "component": c + 1, "value": arr[:, c]}))
-        df = pd.concat(frames, ignore_index=True)
-        df.insert(0, "method", self.method)
-        df.insert(0, "concept", self.concept)
-        return df
+        Scalars ``J`` (component ``""``), ``J_part`` (components ``mean``,
+        ``idiosyncratic``, ``common``), ``residual`` and ``iterations``; series ``eta`` and
+        ``chi`` by state name and ``phi`` by ``"row,column"`` state names. ``attrs``:
+        ``concept``, ``method``, ``steps``, ``status``, ``success``, ``message``.
+        """
+        names = self.state_names
+        pairs = [f"{a},{b}" for a in names for b in names]
+        table = LongTable().scalar("J", self.J)
+        for part, value in self.J_parts.items():
+            table.scalar("J_part", value, part)
+        table.scalars({"residual": self.residual, "iterations": self.iterations})
+        table.series("eta", self.times, self.eta, names)
+        table.series("chi", self.times, self.chi, names)
+        table.series("phi", self.times, self.phi.reshape(self.times.size, -1), pairs)
+        return table.frame(concept=self.concept, method=self.method, steps=self.steps, status=self.status,
+                           success=self.success, message=self.message)
 
     def plot(self, ax=None, **kw):
         from ..plotting import plot_solution
 
         return plot_solution(self, ax=ax, **kw)
+
+
+@dataclass(frozen=True)
+class MethodOutput:
+    """What a registered method returns to :func:`solve` (see the solver contract).
+
+    ``phi, eta, chi`` on the grid, the payoff parts, and the fields of the same names of
+    :class:`MeanFieldSolution`.
+    """
+
+    phi: np.ndarray
+    eta: np.ndarray
+    chi: np.ndarray
+    J_parts: dict
+    iterations: int
+    differences: np.ndarray
+    residual: float
+    status: int
+    message: str
+    info: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class SolverMethod:
+    """One entry of :data:`SOLVERS`.
+
+    Attributes
+    ----------
+    name : str
+    function : callable
+        ``function(model, concept, times, reference, **options) -> MethodOutput``.
+    options : mapping
+        The options the method accepts, with their defaults (``tol``, ``max_iterations``,
+        ``damping``); :func:`solve` refuses any other.
+    iterative : bool
+    summary : str
+    """
+
+    name: str
+    function: Callable
+    options: MappingProxyType
+    iterative: bool
+    summary: str
 
 
 def _payoff(model, concept, times, phi, eta, chi, common):
@@ -157,72 +248,132 @@ def _fb_M(model, concept, phis):
     return np.broadcast_to(eq.fb_coefficients(model, concept, phis)[2], phis.shape)
 
 
+def _decoupling(model, concept, times, reference):
+    """Sample the dense decoupling solution on the grid; residual by Simpson's rule."""
+    ref = reference
+    return MethodOutput(
+        phi=ref.phi(times), eta=ref.eta(times), chi=ref.chi(times),
+        J_parts={"mean": ref.mean_part, "idiosyncratic": ref.idiosyncratic, "common": ref.common},
+        iterations=0, differences=np.array([]), residual=_simpson_residual(model, concept, ref, times),
+        status=STATUS_CONVERGED, message=f"solved (adaptive DOP853, rtol {ref.rtol:.0e}, {ref.nfev} evaluations)",
+        info={"nfev": ref.nfev},
+    )
+
+
+def _grid_output(model, concept, times, reference, phi, eta, chi, it_info, residual):
+    h = times[1] - times[0]
+    extra = {k: v for k, v in it_info.items() if k not in ("iterations", "differences", "status", "message")}
+    return MethodOutput(
+        phi=phi, eta=eta, chi=chi, J_parts=_payoff(model, concept, times, phi, eta, chi, reference.common),
+        iterations=int(it_info["iterations"]), differences=np.asarray(it_info["differences"]),
+        residual=float(residual if residual is not None else _discrete.fb_residual(model, concept, h, phi, eta, chi)),
+        status=int(it_info["status"]), message=str(it_info["message"]), info=extra,
+    )
+
+
+def _fixed_point(model, concept, times, reference, *, damping, tol, max_iterations):
+    """Damped Picard iteration (:func:`beamswarm.meanfield._discrete.solve_fixed_point`) given ``phi``."""
+    h = times[1] - times[0]
+    phi = reference.phi(times)
+    eta, chi, it_info = _discrete.solve_fixed_point(model, concept, h, phi, damping=damping, tol=tol,
+                                                    max_iterations=max_iterations)
+    return _grid_output(model, concept, times, reference, phi, eta, chi, it_info, None)
+
+
+def _newton(model, concept, times, reference, *, tol, max_iterations):
+    """Newton on the whole discrete system (:func:`beamswarm.meanfield._discrete.solve_newton`)."""
+    K = times.size - 1
+    h = times[1] - times[0]
+    phi, eta, chi, it_info = _discrete.solve_newton(model, concept, h, K, tol=tol, max_iterations=max_iterations)
+    residual = max(_discrete.fb_residual(model, concept, h, phi, eta, chi), _discrete.riccati_residual(model, h, phi))
+    return _grid_output(model, concept, times, reference, phi, eta, chi, it_info, residual)
+
+
+def _direct(model, concept, times, reference):
+    """One sparse LU solve of the discrete FB system given ``phi``."""
+    h = times[1] - times[0]
+    phi = reference.phi(times)
+    eta, chi, it_info = _discrete.solve_direct(model, concept, h, phi)
+    return _grid_output(model, concept, times, reference, phi, eta, chi, it_info, None)
+
+
+def _method(name, function, iterative, summary, **options):
+    return SolverMethod(name=name, function=function, options=MappingProxyType(options), iterative=iterative,
+                        summary=summary)
+
+
+#: The registry of mean field methods: name -> :class:`SolverMethod`.
+SOLVERS = MappingProxyType({m.name: m for m in (
+    _method("decoupling", _decoupling, False, "adaptive DOP853 on the decoupled Riccati equations (the reference)"),
+    _method("fixed-point", _fixed_point, True, "damped Picard iteration on the Crank-Nicolson FB system",
+            damping=0.5, tol=1e-11, max_iterations=5000),
+    _method("newton", _newton, True, "Newton on the whole Crank-Nicolson system, Riccati included",
+            tol=1e-12, max_iterations=50),
+    _method("direct", _direct, False, "one sparse LU solve of the Crank-Nicolson FB system"),
+)})
+#: Names of the registered methods, in order.
+METHODS = tuple(SOLVERS)
+
+
 def solve(model, *, concept: str, method: str = "decoupling", steps: int | None = None,
-          damping: float = 0.5, tol: float | None = None, max_iter: int | None = None) -> MeanFieldSolution:
+          damping: float | None = None, tol: float | None = None, max_iterations: int | None = None,
+          raise_on_failure: bool = False, max_iter: int | None = None) -> MeanFieldSolution:
     """Solve the mean field game (``concept="mfg"``) or control (``"mfc"``) problem.
 
     Parameters
     ----------
     model : LQModel
     concept : {"mfg", "mfc"}
-    method : {"decoupling", "fixed-point", "newton", "direct"}
+    method : str
+        A name in :data:`METHODS` (registry :data:`SOLVERS`).
     steps : int, optional
-        Number of grid intervals K (default 2000).
-    damping : float
-        Initial Picard damping (fixed-point only).
-    tol, max_iter : optional
-        Stopping rule of the iterative methods (relative L2 iterate difference).
+        Number of grid intervals K (default :data:`beamswarm.defaults.SOLVER_STEPS`).
+    damping : float, optional
+        Initial Picard damping (``fixed-point`` only; default 0.5).
+    tol, max_iterations : optional
+        Stopping rule of the iterative methods: ``d_j <= tol (1 + |iterate|)`` within
+        ``max_iterations`` (defaults: fixed-point 1e-11 and 5000, newton 1e-12 and 50).
+    raise_on_failure : bool
+        Raise :class:`SolverError` when the method returns ``success=False`` (default
+        False: the result carries ``success``, ``status`` and ``message``).
+    max_iter : int, optional
+        Deprecated name of ``max_iterations``.
 
     Raises
     ------
     SolverError
-        Riccati blow-up, singular discrete system, or no convergence.
+        Bad arguments, an option the method does not take, a Riccati blow-up, a singular
+        discrete system, a diverging iterate; with ``raise_on_failure``, no convergence.
     """
     if concept not in eq.CONCEPTS:
         raise SolverError(f"concept: expected one of {', '.join(eq.CONCEPTS)}, got {concept!r}")
-    if method not in METHODS:
+    if method not in SOLVERS:
         raise SolverError(f"method: expected one of {', '.join(METHODS)}, got {method!r}")
-    K = DEFAULT_STEPS if steps is None else int(steps)
+    if max_iter is not None:
+        warnings.warn("solve(max_iter=...) is deprecated; use max_iterations", DeprecationWarning, stacklevel=2)
+        if max_iterations is None:
+            max_iterations = max_iter
+    entry = SOLVERS[method]
+    given = {k: v for k, v in (("damping", damping), ("tol", tol), ("max_iterations", max_iterations)) if v is not None}
+    unknown = sorted(set(given) - set(entry.options))
+    if unknown:
+        raise SolverError(f"method {method!r} takes no option {', '.join(unknown)} "
+                          f"(its options: {', '.join(entry.options) or 'none'})")
+    options = {**entry.options, **given}
+    K = defaults.solver_steps(steps)
     if K < 2:
         raise SolverError(f"steps: expected an integer >= 2, got {steps!r}")
     times = np.linspace(0.0, model.T, K + 1)
-    h = model.T / K
-    ref = _continuous.dense(model, concept)
-    common = ref.common
-    info = {}
-    if method == "decoupling":
-        phi, eta, chi = ref.phi(times), ref.eta(times), ref.chi(times)
-        its, diffs = 0, np.array([])
-        residual = _simpson_residual(model, concept, ref, times)
-        parts = {"mean": ref.mean_part, "idiosyncratic": ref.idiosyncratic, "common": ref.common}
-        info["nfev"] = ref.nfev
-    else:
-        if method == "newton":
-            kw = {} if tol is None else {"tol": tol}
-            if max_iter is not None:
-                kw["max_iter"] = max_iter
-            phi, eta, chi, it_info = _discrete.solve_newton(model, concept, h, K, **kw)
-            residual = max(_discrete.fb_residual(model, concept, h, phi, eta, chi), _discrete.riccati_residual(model, h, phi))
-        else:
-            phi = ref.phi(times)
-            if method == "direct":
-                eta, chi, it_info = _discrete.solve_direct(model, concept, h, phi)
-            else:
-                kw = {"damping": damping}
-                if tol is not None:
-                    kw["tol"] = tol
-                if max_iter is not None:
-                    kw["max_iter"] = max_iter
-                eta, chi, it_info = _discrete.solve_fixed_point(model, concept, h, phi, **kw)
-            residual = _discrete.fb_residual(model, concept, h, phi, eta, chi)
-        its, diffs = it_info["iterations"], it_info["differences"]
-        info.update({k: v for k, v in it_info.items() if k not in ("iterations", "differences")})
-        parts = _payoff(model, concept, times, phi, eta, chi, common)
-    J = sum(parts.values())
+    out = entry.function(model, concept, times, decoupling_solution(model, concept), **options)
+    J = sum(out.J_parts.values())
     if not np.isfinite(J):
         raise SolverError(f"{concept.upper()} {method}: the payoff is not finite")
+    success = out.status == STATUS_CONVERGED
+    if raise_on_failure and not success:
+        raise SolverError(out.message)
     return MeanFieldSolution(
-        concept=concept, method=method, times=times, phi=phi, eta=eta, chi=chi, J=float(J), J_parts=parts,
-        iterations=int(its), differences=np.asarray(diffs), residual=float(residual), success=True,
-        message="converged" if its else "solved", info=info,
+        concept=concept, method=method, times=times, phi=out.phi, eta=out.eta, chi=out.chi, J=float(J),
+        J_parts=out.J_parts, iterations=out.iterations, differences=out.differences, residual=out.residual,
+        status=out.status, success=success, message=out.message, state_names=tuple(model.state_names),
+        info=dict(out.info),
     )
