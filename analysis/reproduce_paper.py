@@ -22,7 +22,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 from beamswarm import load_scenario, price_of_anarchy, solve  # noqa: E402
-from beamswarm.meanfield import DEFAULT_STEPS  # noqa: E402
+from beamswarm.defaults import solver_steps  # noqa: E402
 
 PAPER = {  # Table I of the paper: (PoA state-average, PoA tracking)
     "fixed-point": (1.0921, 1.0720),
@@ -60,11 +60,10 @@ def printed_mfc_cost(model, steps):
     import numpy as np
 
     from beamswarm import AffinePolicy, limit_cost
-    from beamswarm.meanfield import _discrete
-    from beamswarm.meanfield._continuous import dense
+    from beamswarm.meanfield import _discrete, decoupling_solution
 
     times = np.linspace(0.0, model.T, steps + 1)
-    phi = dense(model, "mfc").phi(times)
+    phi = decoupling_solution(model, "mfc").phi(times)
     a, _, M = _discrete.coefficient_stacks(model, "mfc", phi)
     b_printed = np.swapaxes(model.A - model.G @ phi, -1, -2)
     _, chi, _ = _discrete.solve_direct(model, "mfc", model.T / steps, phi, coefficients=(a, b_printed, M))
@@ -82,13 +81,13 @@ def main(argv=None):
     args = ap.parse_args(argv)
     sc = load_scenario(args.scenario)
     model = sc.model
-    steps = args.steps or int(sc.solver.get("steps", DEFAULT_STEPS))
+    steps = solver_steps(args.steps, sc)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     names = model.state_names
 
-    mfc_fp = solve(model, concept="mfc", method="fixed-point", steps=steps)
-    mfg_nt = solve(model, concept="mfg", method="newton", steps=steps)
+    mfc_fp = solve(model, concept="mfc", method="fixed-point", steps=steps, raise_on_failure=True)
+    mfg_nt = solve(model, concept="mfg", method="newton", steps=steps, raise_on_failure=True)
     n_fig = min(model.n, 2)
     for s in range(n_fig):
         figure(mfc_fp, s, names, out / f"fig{4 + s}_mfc_fixed_point_x{s + 1}.png")
@@ -96,7 +95,7 @@ def main(argv=None):
 
     rows = []
     for method in ("fixed-point", "newton", "decoupling"):
-        p = price_of_anarchy(model, method=method, steps=steps)
+        p = price_of_anarchy(model, method=method, steps=steps, raise_on_failure=True)
         blocks = {"+".join(b["names"]): b for b in p.blocks}
         rows.append({"method": method, "J_mfg": p.J_mfg, "J_mfc": p.J_mfc, "poa_total": p.poa,
                      **{f"poa_{k}": b["poa"] for k, b in blocks.items()},

@@ -141,10 +141,10 @@ def exact_reference(model, policy, *, n_agents, steps, deviator=None, exploitabi
 
 def mean_field_value(model, policy_name: str):
     """``J`` of the mean field solution of the policy's concept (MFG or MFC), and a note on its meaning."""
-    from .meanfield._continuous import dense
+    from .meanfield import decoupling_solution
 
     concept = "mfg" if policy_name.startswith("mfg") else "mfc"
-    J = dense(model, concept).J
+    J = decoupling_solution(model, concept).J
     note = None
     if model.has_common_noise and not policy_name.endswith("feedback"):
         note = (f"the model has common noise: J covers the measured-mean feedback ({concept}-feedback); "

@@ -476,7 +476,8 @@ def test_result_summaries_and_long_table():
     np.testing.assert_allclose(res.theta_mean[:, 0], res.mean_avg[:, 0] - res.mean_avg[:, 1])
     assert np.all((res.power_mean > 0) & (res.power_mean <= 1))
     df = res.to_pandas()
-    assert list(df.columns) == ["quantity", "replicate", "time", "component", "value"]
+    assert list(df.columns) == ["quantity", "component", "time", "replicate", "value"]
+    assert df.loc[(df.quantity == "cost") & (df.replicate == 2), "value"].item() == res.cost[2]
     S = res.save_times.size
     assert (df["quantity"] == "mean").sum() == 2 * S
     assert (df["quantity"] == "cost").sum() == 5

@@ -5,6 +5,7 @@
   Euler-Maruyama estimator at a given step.
 - :func:`best_response`, :func:`exploitability`: agent 0's exact best response to a
   population policy and the epsilon-Nash gap ``eps_N``.
+- :func:`gaussian_attenuation`: ``E exp(-a|theta|^2)`` for a Gaussian ``theta``.
 - :func:`social_optimum`, :func:`price_of_anarchy`: the cooperative optimum at finite N
   and ``PoA_N = J^N(policy) / J^N_soc``.
 
@@ -12,11 +13,11 @@ Derivations: docs/finite_n.md.
 """
 
 from .best_response import BestResponse, best_response, exploitability
-from .moments import METHODS, ExactCost, exact_cost
+from .moments import METHODS, ExactCost, exact_cost, gaussian_attenuation
 from .social import SocialOptimum, price_of_anarchy, social_optimum
 
 __all__ = [
-    "METHODS", "ExactCost", "exact_cost",
+    "METHODS", "ExactCost", "exact_cost", "gaussian_attenuation",
     "BestResponse", "best_response", "exploitability",
     "SocialOptimum", "social_optimum", "price_of_anarchy",
 ]

@@ -175,7 +175,7 @@ def _w(a):
     return np.array(a, dtype=float, order="C")
 
 
-def _gaussian_attenuation(a, mu, Sigma):
+def gaussian_attenuation(a, mu, Sigma):
     """``E exp(-a |theta|^2)`` for ``theta ~ N(mu, Sigma)``, stacked over time."""
     p = mu.shape[-1]
     Mmat = np.eye(p) + 2.0 * a * Sigma
@@ -199,8 +199,8 @@ def _assemble(model, cp: Coupled, times, mu, P, Y, eta, J0, J1, **info) -> Exact
     msq0 = np.sum(th0 ** 2, axis=1) + np.trace(S0, axis1=1, axis2=2)
     msq1 = np.sum(th1 ** 2, axis=1) + np.trace(S1, axis1=1, axis2=2)
     a = 2.0 / model.divergence ** 2
-    att0 = _gaussian_attenuation(a, th0, S0)
-    att1 = _gaussian_attenuation(a, th1, S1)
+    att0 = gaussian_attenuation(a, th0, S0)
+    att1 = gaussian_attenuation(a, th1, S1)
     theta_mean = w0 * th0 + (1.0 - w0) * th1
     theta_msq = w0 * msq0 + (1.0 - w0) * msq1
     attenuation = w0 * att0 + (1.0 - w0) * att1

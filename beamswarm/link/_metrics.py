@@ -35,7 +35,7 @@ import numpy as np
 from scipy import integrate, stats
 
 from ..errors import ModelError
-from ..exact.moments import _gaussian_attenuation
+from ..exact import gaussian_attenuation
 from ..exact.quadratic_forms import QuadraticFormTail, gaussian_quadratic_tail
 from ..tables import LongTable
 from ._law import ThetaLaw, theta_law
@@ -114,7 +114,7 @@ def mean_power_factor(mean, cov, divergence):
     m, S = _gaussian(mean, cov)
     a = 2.0 / _check_divergence(divergence) ** 2
     p = m.shape[-1]
-    out = _gaussian_attenuation(a, m.reshape(-1, p), S.reshape(-1, p, p)).reshape(m.shape[:-1])
+    out = gaussian_attenuation(a, m.reshape(-1, p), S.reshape(-1, p, p)).reshape(m.shape[:-1])
     return float(out) if out.ndim == 0 else out
 
 
