@@ -1,0 +1,300 @@
+"""Tests of a null, multiple testing and binomial bounds: the plain functions behind the assertions.
+
+Everything here returns numbers (statistics, p-values, verdict arrays); nothing raises on a
+rejection. :mod:`beamswarm.testing._assertions` turns them into assertions with messages.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..stats import stderr, two_sided_p, z_quantile, z_score
+
+#: Relative eigenvalue cut below which a direction of a covariance counts as degenerate.
+RANK_RTOL = 1e-10
+
+
+# --------------------------------------------------------------------------- one null
+def z_test(samples, expected) -> tuple:
+    """Two-sided z-test of ``E X = expected`` from iid replicates, with the sample standard error.
+
+    ``z = (mean(x) - expected) / (std(x, ddof=1) / sqrt(R))`` and ``p = P(|Z| >= |z|)``,
+    valid up to the central limit theorem over the ``R`` replicates (the same numbers as a
+    :class:`beamswarm.compare.Check`). Returns ``(z, p)``; NaN for a zero standard error.
+    """
+    v = np.asarray(samples, dtype=float)
+    z = z_score(float(np.mean(v)), stderr(v), float(expected))
+    return z, two_sided_p(z)
+
+
+def z_test_known_variance(samples, expected, variance) -> tuple:
+    """Two-sided z-test of ``E X = expected`` when ``Var X = variance`` is known exactly.
+
+    ``z = (mean(x) - expected) / sqrt(variance / R)``. Returns ``(z, p)``.
+    """
+    v = np.asarray(samples, dtype=float)
+    z = (float(np.mean(v)) - float(expected)) / math.sqrt(float(variance) / v.size)
+    return z, two_sided_p(z)
+
+
+def chi2_mean_test(samples, mu, Sigma) -> tuple:
+    """Exact test of ``E x = mu`` for iid Gaussian rows ``x ~ N(mu, Sigma)``, ``Sigma`` known.
+
+    .. math::  \\chi^2 = R\\,(\\bar x - \\mu)' \\Sigma^+ (\\bar x - \\mu) \\sim \\chi^2_{\\mathrm{rank}\\,\\Sigma}
+
+    on the range of ``Sigma`` (directions with eigenvalue below ``RANK_RTOL * max(1, max
+    eigenvalue)`` are dropped; a difference along them is not tested). Returns ``(chi2, p)``;
+    the degrees of freedom are :func:`covariance_rank` ``(Sigma)``.
+    """
+    from scipy import stats
+
+    samples = np.asarray(samples, dtype=float)
+    R = samples.shape[0]
+    lam, V = np.linalg.eigh(np.asarray(Sigma, dtype=float))
+    keep = lam > RANK_RTOL * max(1.0, lam.max())
+    d = (samples.mean(axis=0) - np.asarray(mu, dtype=float)) @ V[:, keep]
+    chi = R * float(np.sum(d ** 2 / lam[keep]))
+    return chi, float(stats.chi2.sf(chi, keep.sum()))
+
+
+def covariance_rank(Sigma) -> int:
+    """The degrees of freedom :func:`chi2_mean_test` uses for ``Sigma``."""
+    lam = np.linalg.eigvalsh(np.asarray(Sigma, dtype=float))
+    return int(np.sum(lam > RANK_RTOL * max(1.0, lam.max())))
+
+
+# --------------------------------------------------------------------------- many nulls
+def holm_adjusted(p_values) -> np.ndarray:
+    """Holm's step-down adjusted p-values (NaN entries stay NaN and do not count in ``m``).
+
+    With the ``m`` finite p-values sorted, ``p_(1) <= ... <= p_(m)``,
+
+    .. math::  \\tilde p_{(i)} = \\max_{j \\le i} \\min\\{1, (m - j + 1)\\, p_{(j)}\\},
+
+    and hypothesis ``i`` is rejected at family level ``alpha`` when ``\\tilde p_i < alpha``.
+    The smallest adjusted p-value, ``min(1, m p_(1))``, is the family p-value of the global null.
+    """
+    p = np.asarray(p_values, dtype=float).ravel()
+    out = np.full(p.shape, np.nan)
+    ok = np.flatnonzero(np.isfinite(p))
+    m = ok.size
+    if m == 0:
+        return out
+    order = ok[np.argsort(p[ok], kind="stable")]
+    scaled = np.minimum(1.0, (m - np.arange(m)) * p[order])
+    out[order] = np.maximum.accumulate(scaled)
+    return out
+
+
+def holm(p_values, alpha: float) -> np.ndarray:
+    """Holm's step-down test at family level ``alpha``: which hypotheses are rejected.
+
+    Sort the ``m`` finite p-values; reject ``H_(1), ..., H_(k-1)`` where ``k`` is the first
+    rank with ``p_(k) >= alpha / (m - k + 1)``. The probability of any false rejection is at
+    most ``alpha`` under any dependence between the p-values (as for Bonferroni, which it
+    rejects a superset of; its "any rejection" verdict is Bonferroni's). NaN p-values are
+    never rejected. Returns a boolean array in the input's order.
+    """
+    _check_level(alpha, "alpha")
+    return holm_adjusted(p_values) < alpha
+
+
+def family_p_value(p_values) -> float:
+    """``min(1, m min p)`` over the ``m`` finite p-values: the Holm (and Bonferroni) p-value of
+    "every null holds"; NaN when none is finite."""
+    adj = holm_adjusted(p_values)
+    return float(np.nanmin(adj)) if np.any(np.isfinite(adj)) else float("nan")
+
+
+# --------------------------------------------------------------------------- rates of rejection
+def binomial_count_interval(trials: int, rate: float, level: float) -> tuple:
+    """The central ``level`` interval ``[lo, hi]`` of a Binomial(``trials``, ``rate``) count:
+    ``P(K < lo) <= (1 - level)/2`` and ``P(K > hi) <= (1 - level)/2``."""
+    from scipy import stats
+
+    _check_level(level, "level")
+    tail = (1.0 - level) / 2.0
+    lo, hi = stats.binom.ppf([tail, 1.0 - tail], int(trials), float(rate))
+    return int(lo), int(hi)
+
+
+@dataclass(frozen=True)
+class RejectionRate:
+    """How often a test of level ``alpha`` rejected over ``trials`` independent seeds.
+
+    Attributes
+    ----------
+    rejections, trials : int
+    alpha : float
+        The test's nominal level.
+    level : float
+        Level of the one-sided exact binomial test of ``H0: P(reject) <= alpha``.
+    p_value : float
+        Its p-value, ``P(Binomial(trials, alpha) >= rejections)``.
+    lower_bound : float
+        The one-sided ``1 - level`` Clopper-Pearson lower confidence bound of the rate;
+        ``lower_bound > alpha`` exactly when ``p_value < level``.
+    """
+
+    rejections: int
+    trials: int
+    alpha: float
+    level: float
+    p_value: float
+    lower_bound: float
+
+    @property
+    def rate(self) -> float:
+        return self.rejections / self.trials if self.trials else float("nan")
+
+    @property
+    def exceeds_alpha(self) -> bool:
+        """The rate is significantly above ``alpha`` (the test is anti-conservative)."""
+        return self.p_value < self.level
+
+
+def rejection_rate(rejections: int, trials: int, alpha: float, *, level: float = 0.01) -> RejectionRate:
+    """One-sided exact binomial test that a test of level ``alpha`` rejects no more often than
+    ``alpha`` (:class:`RejectionRate`). A conservative test (rate below ``alpha``) passes."""
+    from scipy import stats
+
+    _check_level(alpha, "alpha")
+    _check_level(level, "level")
+    rejections, trials = int(rejections), int(trials)
+    if trials < 1 or not 0 <= rejections <= trials:
+        raise ValueError(f"rejection_rate: expected 0 <= rejections <= trials, trials >= 1; "
+                         f"got {rejections} of {trials}")
+    res = stats.binomtest(rejections, trials, alpha, alternative="greater")
+    lo = float(res.proportion_ci(confidence_level=1.0 - level, method="exact").low)
+    return RejectionRate(rejections=rejections, trials=trials, alpha=float(alpha), level=float(level),
+                         p_value=float(res.pvalue), lower_bound=lo)
+
+
+def power_two_sided_z(shift: float, alpha: float) -> float:
+    """Power of the two-sided z-test at level ``alpha`` against a mean shift of ``shift``
+    standard errors: ``P(|Z + shift| > z_crit)``, ``z_crit = z_{1 - alpha/2}``."""
+    from scipy.special import ndtr
+
+    zc = z_quantile(1.0 - alpha)
+    return float(ndtr(shift - zc) + ndtr(-shift - zc))
+
+
+# --------------------------------------------------------------------------- what the results carry
+def consistency_p_values(comparison) -> dict:
+    """``{check label: p-value}`` of every Monte Carlo quantity of a
+    :class:`beamswarm.compare.Comparison` against its exact value at the run's ``dt``
+    (NaN: the check has no standard error and is untested)."""
+    return {c.label: float(c.p_value) for c in comparison.checks}
+
+
+@dataclass(frozen=True)
+class MeanTest:
+    """Exact chi-square tests of the empirical mean at each save time (see :func:`mean_tests`).
+
+    Attributes
+    ----------
+    times : ndarray (S,)
+    statistics, p_values : ndarray (S,)
+        ``chi2_t`` and its p-value; at a time where ``Cov(xbar_t) = 0`` (a deterministic
+        mean, e.g. ``t = 0``) the statistic is ``max |mean - exact|`` and the p-value 1 if it
+        is within rounding (``1e-9 (1 + |exact|)``), else 0.
+    dof : ndarray (S,) of int
+        ``rank Cov(xbar_t)`` (0 where deterministic).
+    mean, exact, eta : ndarray (S, n)
+        Monte Carlo mean, its exact expectation ``E xbar_t`` at the run's ``dt``, and the mean
+        field ``eta_t`` (equal to ``E xbar_t`` when no agent deviates).
+    replicates : int
+    """
+
+    times: np.ndarray
+    statistics: np.ndarray
+    p_values: np.ndarray
+    dof: np.ndarray
+    mean: np.ndarray
+    exact: np.ndarray
+    eta: np.ndarray
+    replicates: int
+
+
+def mean_tests(comparison) -> MeanTest:
+    """Per save time ``t``, the exact test of ``H0_t: E xbar_t = mu_t``.
+
+    ``xbar_t`` is the empirical mean over agents, ``mu_t`` its exact expectation under the
+    Euler scheme at the run's ``dt`` (the reference's ``discrete.mean``), ``Sigma_t`` its exact
+    covariance. The per-replicate means are iid Gaussian (linear dynamics, Gaussian noise and
+    start), so ``chi2_t = R (mean_t - mu_t)' Sigma_t^+ (mean_t - mu_t) ~ chi2(rank Sigma_t)``
+    exactly under ``H0_t`` (:func:`chi2_mean_test`). The times are the run's save grid when it
+    kept per-replicate paths (``simulation.mean_paths``), else ``T`` alone (``mean_T``).
+    """
+    res, ref = comparison.simulation, comparison.reference
+    idx = comparison.save_indices
+    if res.mean_paths is not None:
+        paths, times, idx = res.mean_paths, res.save_times, idx
+    else:
+        paths, times, idx = res.mean_T[:, None, :], res.save_times[-1:], idx[-1:]
+    mu, cov = ref.discrete.mean[idx], ref.discrete.mean_cov[idx]
+    stat, pv, dof = (np.empty(len(idx)) for _ in range(3))
+    for s in range(len(idx)):
+        dof[s] = covariance_rank(cov[s])
+        if dof[s] == 0:
+            dev = float(np.max(np.abs(paths[:, s, :] - mu[s])))
+            stat[s], pv[s] = dev, 1.0 if dev <= 1e-9 * (1.0 + float(np.max(np.abs(mu[s])))) else 0.0
+        else:
+            stat[s], pv[s] = chi2_mean_test(paths[:, s, :], mu[s], cov[s])
+    return MeanTest(times=np.asarray(times, dtype=float), statistics=stat, p_values=pv, dof=dof.astype(int),
+                    mean=paths.mean(axis=0), exact=mu, eta=ref.limit_discrete.eta[idx], replicates=paths.shape[0])
+
+
+def mean_tracks_eta_p_values(comparison) -> dict:
+    """``{save time: p-value}`` of :func:`mean_tests` (combine them with :func:`holm`)."""
+    t = mean_tests(comparison)
+    return {float(s): float(p) for s, p in zip(t.times, t.p_values)}
+
+
+def _fit_of(result):
+    fit = getattr(result, "gap_fit", result)
+    if fit is None:
+        raise ValueError("gap fit: fewer than 3 N with a gap resolved from zero at the sweep's level; "
+                         "run more replicates or more N")
+    return fit
+
+
+def slope_quantile(fit, level: float) -> float:
+    """Two-sided ``level`` quantile of the law a :class:`beamswarm.stats.PowerLawFit` uses for its
+    slope: normal for a weighted fit (known standard errors), Student t with ``n - 2`` degrees
+    of freedom otherwise (recognized from the fit's own interval)."""
+    from scipy.special import stdtrit
+
+    if _normal_law(fit):
+        return z_quantile(level)
+    return float(stdtrit(fit.n_points - 2, 0.5 + level / 2.0))
+
+
+def _normal_law(fit) -> bool:
+    q_fit = (fit.slope_ci[1] - fit.slope) / fit.slope_stderr
+    return math.isclose(q_fit, z_quantile(fit.level), rel_tol=1e-9)
+
+
+def gap_rate_p_value(result, order: float = -1.0) -> float:
+    """Two-sided p-value of ``H0: slope = order`` for the gap fit ``|gap| ~ c N^slope``.
+
+    ``result`` is a :class:`beamswarm.sweep.SweepResult` (its ``gap_fit``) or a
+    :class:`beamswarm.stats.PowerLawFit`. With ``t = (slope - order) / se(slope)``, the p-value
+    is ``P(|T| >= |t|)`` under the fit's law (:func:`slope_quantile`); the fit's ``1 - alpha``
+    interval covers ``order`` exactly when ``p >= alpha``.
+    """
+    from scipy.special import ndtr, stdtr
+
+    fit = _fit_of(result)
+    t = (fit.slope - float(order)) / fit.slope_stderr
+    if _normal_law(fit):
+        return float(2.0 * ndtr(-abs(t)))
+    return float(2.0 * stdtr(fit.n_points - 2, -abs(t)))
+
+
+def _check_level(value, name):
+    if not (isinstance(value, (int, float, np.floating)) and 0.0 < float(value) < 1.0):
+        raise ValueError(f"{name}: expected a level in (0, 1), got {value!r}")
