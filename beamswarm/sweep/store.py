@@ -156,9 +156,15 @@ class Store:
         try:
             fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            fh.seek(0)
-            holder = fh.read().strip() or "another process"
+            holder = ""
+            for _ in range(50):   # the holder writes who it is right after taking the lock
+                fh.seek(0)
+                holder = fh.read().strip()
+                if holder:
+                    break
+                time.sleep(0.02)
             fh.close()
+            holder = holder or "another process"
             raise SweepError(f"--out {self.out} is in use by another sweep ({holder}); wait for it to finish "
                              f"or give another --out") from None
         fh.seek(0)
