@@ -139,16 +139,33 @@ def exact_reference(model, policy, *, n_agents, steps, deviator=None, exploitabi
     )
 
 
-def mean_field_value(model, policy_name: str):
-    """``J`` of the mean field solution of the policy's concept (MFG or MFC), and a note on its meaning."""
+def default_policy(model) -> str:
+    """The policy that is the mean field equilibrium in the limit: ``mfg-feedback`` (feedback on
+    the measured mean of the others) when the model has common noise, else ``mfg``."""
+    return "mfg-feedback" if model.has_common_noise else "mfg"
+
+
+#: Relative difference between a policy's own limit and its concept's solution value beyond
+#: which they are reported as different (the two come from independent ODE solves at rtol 1e-11).
+SAME_LIMIT_RTOL = 1e-7
+
+
+def mean_field_value(model, policy_name: str, limit: float):
+    """``J`` of the mean field solution of the policy's concept (``J_MFG`` or ``J_MFC``), and a note
+    saying how the policy's own limit ``limit`` differs from it (None when they agree)."""
     from .meanfield import decoupling_solution
 
     concept = "mfg" if policy_name.startswith("mfg") else "mfc"
     J = decoupling_solution(model, concept).J
-    note = None
+    if abs(limit - J) <= SAME_LIMIT_RTOL * max(abs(J), abs(limit)):
+        return J, None
+    what = "mean field equilibrium" if concept == "mfg" else "social optimum"
+    note = (f"policy '{policy_name}' is not the {what} of this model in the limit: its own limit cost "
+            f"{limit:.10g} differs from J_{concept.upper()} = {J:.10g} by {limit - J:.4g}, a difference "
+            f"that does not depend on N (it is not finite-N or dt bias and does not shrink as N grows)")
     if model.has_common_noise and not policy_name.endswith("feedback"):
-        note = (f"the model has common noise: J covers the measured-mean feedback ({concept}-feedback); "
-                f"the deterministic-offset policy '{policy_name}' is compared with it as the reference")
+        note += (f" (with common noise its deterministic offset ignores the random population mean; "
+                 f"'{concept}-feedback' feeds back on the measured mean)")
     return J, note
 
 
@@ -166,10 +183,11 @@ class Comparison:
         One z-test per compared quantity.
     alpha : float
         Family-wise level of the joint (Bonferroni) test.
-    mean_field_J : float
-        ``J`` of the mean field solution of the policy's concept (``J_MFG`` or ``J_MFC``).
+    solution_J : float
+        ``J`` of the mean field solution of the policy's concept (``J_MFG`` or ``J_MFC``), beside
+        the policy's own limit ``reference.limit_continuous.J_population``.
     mean_field_note : str or None
-        What ``mean_field_J`` means when it is not the policy's own limit.
+        How the two differ, when they do (a policy that is not its concept's limit solution).
     label : str
         The policy as asked for (``"best-response"`` when agent 0 best responds).
     state_names : tuple of str
@@ -179,7 +197,7 @@ class Comparison:
     reference: ExactReference
     checks: tuple
     alpha: float
-    mean_field_J: float
+    solution_J: float
     mean_field_note: str | None
     label: str
     state_names: tuple
@@ -223,7 +241,8 @@ class Comparison:
             "threads": res.threads,
             "cost_mean": res.cost_mean,
             "cost_stderr": res.cost_stderr,
-            "cost_mean_field": self.mean_field_J,
+            "cost_mean_field": ref.limit_continuous.J_population,
+            "cost_solution": self.solution_J,
             "cost_mean_field_note": self.mean_field_note,
             "cost_exact_finite_n": ref.continuous.J_population,
             "cost_exact_discrete": ref.discrete.J_population,
@@ -247,7 +266,6 @@ class Comparison:
                 "cost_gap_mean": float(np.mean(gap)),
                 "cost_gap_stderr": float(np.std(gap, ddof=1) / np.sqrt(gap.size)) if gap.size > 1 else None,
             })
-        out["cost_limit"] = ref.limit_continuous.J_population
         out["alpha"] = self.alpha
         out["consistent"] = self.consistent
         out["checks"] = [{"quantity": c.quantity, "component": c.component, "estimate": c.estimate,
@@ -264,7 +282,8 @@ class Comparison:
             table.scalars({c.quantity: c.estimate, f"{c.quantity}_stderr": c.stderr, f"{c.quantity}_exact": c.exact,
                            f"{c.quantity}_z": c.z, f"{c.quantity}_p_value": c.p_value}, component=c.component)
         table.scalars({"cost_exact_continuous": self.reference.continuous.J_population,
-                       "cost_limit": self.reference.limit_continuous.J_population})
+                       "cost_mean_field": self.reference.limit_continuous.J_population,
+                       "cost_solution": self.solution_J})
         res = self.simulation
         idx = self.save_indices
         table.series("mean", res.save_times, res.mean_avg, self.state_names)
@@ -288,12 +307,13 @@ class Comparison:
     def summary(self) -> str:
         """Readable lines: the run, the exact values beside it, and the verdict."""
         res, ref = self.simulation, self.reference
-        J = self.mean_field_J
+        J = ref.limit_continuous.J_population
         diff = res.cost_mean - J
-        z = diff / res.cost_stderr if np.isfinite(res.cost_stderr) and res.cost_stderr > 0 else float("nan")
         zd = self.check("cost").z
+        concept = "MFG" if res.policy.startswith("mfg") else "MFC"
         lines = [res.summary(),
-                 f"mean field value  {J:.6g}  (MC - J = {diff:.4g}, {z:.2f} s.e.; includes the O(dt) and O(1/N) bias)",
+                 f"mean field limit  {J:.8g}  (the policy's own J^inf; J_{concept} = {self.solution_J:.8g}; "
+                 f"MC - J^inf = {diff:.4g}: the O(dt) and O(1/N) bias, see exact J^N)",
                  f"exact J^N         {ref.continuous.J_population:.8g} (continuous), {ref.discrete.J_population:.8g} "
                  f"(expectation of this estimator at dt = {res.dt:.3g}; MC is {zd:.2f} s.e. from it)"]
         if ref.exploitability is not None:
@@ -334,16 +354,17 @@ def make_checks(res, ref: ExactReference, state_names) -> tuple:
     return tuple(checks)
 
 
-def compare(model, policy="mfg", *, n_agents, replicates, steps=None, rng=None, deviator=None, coupling=False,
+def compare(model, policy=None, *, n_agents, replicates, steps=None, rng=None, deviator=None, coupling=False,
             threads=1, alpha=DEFAULT_ALPHA, save_every=None, progress=False) -> Comparison:
     """Run the Monte Carlo engine and set it beside the exact finite-N theory.
 
     Parameters
     ----------
     model : LQModel
-    policy : str or AffinePolicy
+    policy : str or AffinePolicy, optional
         What every agent plays (a name from :data:`beamswarm.policy.POLICIES` or an affine
-        feedback).
+        feedback); default :func:`default_policy`, the limit equilibrium (``mfg-feedback`` under
+        common noise, ``mfg`` otherwise).
     n_agents, replicates : int
         ``N >= 2`` agents, ``R >= 2`` independent replicates (standard errors need two).
     steps : int, optional
@@ -376,17 +397,18 @@ def compare(model, policy="mfg", *, n_agents, replicates, steps=None, rng=None, 
     if isinstance(replicates, int) and not isinstance(replicates, bool) and replicates < 2:
         raise ModelError(f"replicates: a comparison needs at least 2 replicates (standard errors), got {replicates}")
     steps = simulation_steps(steps)
-    pop = resolve_policy(model, policy)
+    pop = resolve_policy(model, default_policy(model) if policy is None else policy)
     label = BEST_RESPONSE if isinstance(deviator, str) and deviator == BEST_RESPONSE else pop.name
     ref = exact_reference(model, pop, n_agents=n_agents, steps=steps, deviator=deviator)
     dev = ref.best_response.policy if ref.best_response is not None else deviator
     res = simulate(model, pop, n_agents=n_agents, replicates=replicates, steps=steps, rng=rng, threads=threads,
                    coupling=coupling, deviator=dev, progress=progress, save_every=save_every)
-    J, note = mean_field_value(model, pop.name) if pop.name in POLICIES else (float("nan"), None)
+    J, note = (mean_field_value(model, pop.name, ref.limit_continuous.J_population) if pop.name in POLICIES
+               else (float("nan"), None))
     return Comparison(simulation=res, reference=ref, checks=make_checks(res, ref, model.state_names),
-                      alpha=float(alpha), mean_field_J=J, mean_field_note=note, label=label,
+                      alpha=float(alpha), solution_J=J, mean_field_note=note, label=label,
                       state_names=tuple(model.state_names))
 
 
-__all__ = ["compare", "Comparison", "Check", "ExactReference", "exact_reference", "mean_field_value",
+__all__ = ["compare", "Comparison", "Check", "ExactReference", "exact_reference", "mean_field_value", "default_policy",
            "make_checks", "DEFAULT_ALPHA", "BEST_RESPONSE"]

@@ -41,5 +41,8 @@ def test_simulate_bad_sizes_exit_2(root, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["simulate", str(root / "scenarios" / "paper.toml"), "--agents", "0", "--replicates", "2"])
     assert exc.value.code == 2
-    assert main(["simulate", str(root / "scenarios" / "paper.toml"), "--agents", "1", "--replicates", "2"]) == 2
-    assert "n_agents" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:     # the flag is named, not the library's n_agents
+        main(["simulate", str(root / "scenarios" / "paper.toml"), "--agents", "1", "--replicates", "2"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "--agents" in err and "N >= 2" in err and "n_agents" not in err

@@ -36,7 +36,7 @@ def test_numbers_are_those_of_the_engine_and_the_theory(paper_cmp):
     assert d["cost_mean"] == res.cost_mean and d["cost_stderr"] == res.cost_stderr
     assert d["cost_exact_discrete"] == exact_cost(md, "mfg", n_agents=5, steps=40).J_population
     assert d["cost_exact_finite_n"] == exact_cost(md, "mfg", n_agents=5).J_population
-    assert d["cost_limit"] == exact_cost(md, "mfg", n_agents=math.inf).J_population
+    assert d["cost_mean_field"] == exact_cost(md, "mfg", n_agents=math.inf).J_population
     assert d["exploitability"] > 0 and d["exploitability_discrete"] > 0
 
 
@@ -104,3 +104,34 @@ def test_plot(paper_cmp):
     ax = paper_cmp.plot()
     assert "consistent" in ax.get_title()
     np.testing.assert_array_equal(ax.lines[0].get_xdata(), paper_cmp.simulation.save_times)
+
+
+def test_cost_mean_field_is_the_policys_own_limit(root):
+    """simulate and sweep report the same cost_mean_field: the policy's own limit J^inf. Beside it
+    the concept's solution value; a policy that is not its concept's limit solution (the
+    deterministic-offset feedback under common noise, az/el scenario) gets a note saying the
+    difference does not depend on N; the measured-mean feedback gets none."""
+    from beamswarm import load_scenario
+    from beamswarm.sweep.core import ExactColumns
+
+    model = load_scenario(root / "scenarios" / "azel.toml").model
+    for policy, noted in (("mfg", True), ("mfg-feedback", False)):
+        cmp = compare(model, policy, n_agents=3, replicates=4, steps=10, rng=1)
+        d = cmp.to_dict()
+        assert d["cost_mean_field"] == ExactColumns(model, policy, 10)(3)["cost_mean_field"]
+        assert (d["cost_mean_field_note"] is not None) == noted, d["cost_mean_field_note"]
+        if noted:
+            assert "does not depend on N" in d["cost_mean_field_note"]
+            assert abs(d["cost_mean_field"] - d["cost_solution"]) > 1e-6 * d["cost_solution"]
+
+
+def test_default_policy_is_the_limit_equilibrium(root, capsys):
+    import json
+
+    from beamswarm.cli import main
+
+    assert main(["simulate", str(root / "scenarios" / "shared_los.toml"), "--agents", "3", "--replicates", "4",
+                 "--steps", "5", "--seed", "1", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["population_policy"] == "mfg-feedback" and "common noise" in out["policy_note"]
+    assert compare(paper_model(), n_agents=3, replicates=4, steps=5, rng=1).label == "mfg"

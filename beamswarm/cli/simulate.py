@@ -6,7 +6,7 @@ import os
 
 from ..errors import SimulationError
 from ..policy import POLICIES
-from ._common import dump_json, load, non_negative_int, positive_int
+from ._common import dump_json, int_at_least, load, non_negative_int, positive_int
 
 
 def register(sub):
@@ -17,16 +17,18 @@ def register(sub):
                     "values at the same dt (z-scores, p-values, a joint Bonferroni verdict).",
     )
     p.add_argument("scenario", help="scenario TOML file, e.g. scenarios/paper.toml")
-    p.add_argument("--agents", type=positive_int, default=None, help="N (default: the scenario's [run] agents)")
+    p.add_argument("--agents", type=int_at_least(2, "an integer N >= 2"), default=None,
+                   help="N >= 2 (default: the scenario's [run] agents)")
     p.add_argument("--replicates", type=positive_int, default=None,
                    help="R independent replicates (default: the scenario's [run] replicates)")
     p.add_argument("--steps", type=positive_int, default=None,
                    help="Euler steps K (default: the scenario's [run] steps, else 1000)")
     p.add_argument("--seed", type=non_negative_int, default=None, help="integer seed (default: the scenario's [run] seed, "
                                                             "else fresh entropy, printed)")
-    p.add_argument("--policy", choices=POLICIES + ("best-response",), default="mfg",
-                   help="feedback every agent plays (default: mfg); best-response: the others play mfg and "
-                        "agent 0 its exact best response at this dt")
+    p.add_argument("--policy", choices=POLICIES + ("best-response",), default=None,
+                   help="feedback every agent plays (default: the limit equilibrium, mfg-feedback when the "
+                        "model has common noise, else mfg); best-response: the others play that equilibrium "
+                        "and agent 0 its exact best response at this dt")
     p.add_argument("--threads", type=positive_int, default=None,
                    help="worker threads (default: all CPUs; results do not depend on it)")
     p.add_argument("--coupling", action="store_true",
@@ -44,12 +46,19 @@ def _setting(args_value, scenario, key, name):
 
 
 def run(args):
-    from ..compare import BEST_RESPONSE, DEFAULT_ALPHA, compare
+    from ..compare import BEST_RESPONSE, DEFAULT_ALPHA, compare, default_policy
     from ..defaults import simulation_steps
 
     scenario = load(args.scenario)
     best = args.policy == BEST_RESPONSE
-    cmp = compare(scenario.model, "mfg" if best else args.policy,
+    chosen = args.policy is None or best
+    policy = default_policy(scenario.model) if chosen else args.policy
+    note = None
+    if chosen:
+        note = (f"population policy {policy}: the mean field equilibrium in the limit"
+                + (" (the model has common noise: feedback on the measured mean)" if scenario.model.has_common_noise
+                   else ""))
+    cmp = compare(scenario.model, policy,
                   n_agents=_setting(args.agents, scenario, "agents", "agents"),
                   replicates=_setting(args.replicates, scenario, "replicates", "replicates"),
                   steps=simulation_steps(args.steps, scenario),
@@ -58,8 +67,10 @@ def run(args):
                   threads=args.threads or os.cpu_count() or 1,
                   alpha=DEFAULT_ALPHA if args.alpha is None else args.alpha, progress=True)
     if args.json:
-        print(dump_json({"scenario": scenario.name, **cmp.to_dict()}))
+        print(dump_json({"scenario": scenario.name, **cmp.to_dict(), "policy_note": note}))
     else:
         print(f"scenario {scenario.name}")
         print(cmp.summary())
+        if note:
+            print(f"note: {note}")
     return 0
