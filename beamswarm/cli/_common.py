@@ -59,3 +59,41 @@ def load(path):
         return load_scenario(path)
     except OSError as exc:  # pragma: no cover - load_scenario already maps these
         raise BeamswarmError(f"cannot read scenario {path}: {exc}") from exc
+
+
+def figure_path(path, flag: str = "--plot"):
+    """Check where a figure will go, before any work: ``.png`` appended when there is no
+    extension; refused in one line for a format matplotlib cannot write, a missing or unwritable
+    folder, or a folder where the file should go. Returns the path to write."""
+    import os
+    from pathlib import Path
+
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    path = Path(path)
+    if path.is_dir():
+        raise BeamswarmError(f"{flag} {path}: is a folder; give a file name such as {path / 'figure.png'}")
+    if not path.suffix:
+        path = path.with_name(path.name + ".png")
+    kinds = FigureCanvasBase.get_supported_filetypes()
+    ext = path.suffix[1:].lower()
+    if ext not in kinds:
+        raise BeamswarmError(f"{flag} {path}: unsupported figure format '.{ext}' (use one of "
+                             f"{', '.join('.' + k for k in sorted(kinds))})")
+    folder = path.parent
+    if path.is_dir():
+        raise BeamswarmError(f"{flag} {path}: is a folder; give a file name such as {path / 'figure.png'}")
+    if not folder.is_dir():
+        raise BeamswarmError(f"{flag} {path}: folder {folder} does not exist")
+    if not os.access(folder, os.W_OK):
+        raise BeamswarmError(f"{flag} {path}: folder {folder} is not writable")
+    return path
+
+
+def save_figure(fig, path, flag: str = "--plot") -> str:
+    """Write ``fig`` to a path checked by :func:`figure_path`; the path written."""
+    try:
+        fig.savefig(path, dpi=120)
+    except OSError as exc:
+        raise BeamswarmError(f"{flag} {path}: cannot write ({exc.strerror or exc})") from None
+    return str(path)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from ..defaults import SOLVER_STEPS, solver_steps
 from ..meanfield import METHODS, price_of_anarchy
-from ._common import dump_json, load, positive_int
+from ._common import dump_json, figure_path, load, positive_int, save_figure
 
 
 def register(sub):
@@ -32,6 +32,7 @@ def run(args) -> int:
     scenario = load(args.scenario)
     model = scenario.model
     steps = solver_steps(args.steps, scenario)
+    plot_path = figure_path(args.plot) if args.plot else None
     # an unconverged iteration is an error here (exit status 2), not a number to print
     poa = price_of_anarchy(model, method=args.method, steps=steps, raise_on_failure=True)
     if args.plot:
@@ -41,7 +42,7 @@ def run(args) -> int:
         from ..plotting import plot_solve_report
 
         fig = plot_solve_report(poa, state_names=model.state_names)
-        fig.savefig(args.plot, dpi=120)
+        save_figure(fig, plot_path)
     if args.json:
         out = {
             "scenario": scenario.name, "method": args.method, "steps": steps,
@@ -64,5 +65,5 @@ def run(args) -> int:
     if model.has_common_noise:
         print("note      common noise: eta is E[mean state]; J includes the common-noise term under the measured-mean feedback")
     if args.plot:
-        print(f"plot      {args.plot}")
+        print(f"plot      {plot_path}")
     return 0

@@ -44,8 +44,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
+from .._ivp import integrate
 from ..errors import SolverError
 
 RTOL = 1e-11
@@ -98,7 +98,7 @@ def solve_continuous(drift, B, Qz, R, QzT, Sigma_w, T, mu0, P0, *, what="LQ Ricc
     blowup.terminal = True
     scale = max(1.0, float(np.max(np.abs(QzT))), float(np.max(np.abs(Qz))) * T)
     yT = np.concatenate([QzT.ravel(), np.zeros(ns + 1)])
-    sol = solve_ivp(rhs, (T, 0.0), yT, method="DOP853", rtol=RTOL, atol=RTOL * scale,
+    sol = integrate(rhs, (T, 0.0), yT, what=what, method="DOP853", rtol=RTOL, atol=RTOL * scale,
                     dense_output=True, events=blowup)
     if sol.status != 0 or not np.all(np.isfinite(sol.y[:, -1])):
         raise SolverError(f"{what} failed or blew up near t={sol.t[-1]:.6g}: {sol.message}")

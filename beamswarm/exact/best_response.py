@@ -28,8 +28,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
+from .._ivp import integrate
 from ..errors import SolverError
 from ..policy import AffinePolicy
 from ..tables import LongTable
@@ -125,7 +125,8 @@ def _regret_continuous(model, cp: Coupled, gains, feedback):
     # The regret is a quadrature of a smooth integrand: let the moments choose the steps.
     # (Controlling it too would chase the 1e-11 seams of the gains' dense interpolants.)
     atol[-1] = np.inf
-    sol = solve_ivp(rhs, (0.0, model.T), y0, method="DOP853", rtol=_lq.RTOL, atol=atol)
+    sol = integrate(rhs, (0.0, model.T), y0, what="best-response regret integration", method="DOP853",
+                    rtol=_lq.RTOL, atol=atol)
     if not sol.success:
         raise SolverError(f"best-response regret integration failed: {sol.message}")
     return float(sol.y[-1, -1]), int(sol.nfev)

@@ -34,8 +34,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
+from .._ivp import integrate
 from ..errors import ModelError, SolverError
 from ..policy import AffinePolicy, resolve_policy
 from ..tables import LongTable, output_names
@@ -251,7 +251,8 @@ def _continuous(model, cp: Coupled, pop, dev, times) -> ExactCost:
     atol[sl_Y] = ps
     atol[sl_eta] = xs
     atol[-2:] = js
-    sol = solve_ivp(rhs, (0.0, T), y0, method="DOP853", rtol=RTOL, atol=RTOL * atol, dense_output=True)
+    sol = integrate(rhs, (0.0, T), y0, what="exact moment equations", method="DOP853", rtol=RTOL,
+                    atol=RTOL * atol, dense_output=True)
     if not sol.success or not np.all(np.isfinite(sol.y[:, -1])):
         raise SolverError(f"exact moment equations failed: {sol.message}")
     Yt = sol.sol(times).T

@@ -10,8 +10,8 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
+from .._ivp import integrate
 from ..errors import SolverError
 from . import _equations as eq
 
@@ -20,8 +20,11 @@ _BLOWUP = 1e12
 
 
 def _blowup_event(limit):
+    """Stop when any component passes its limit (a scalar, or one limit per component)."""
+    limit = np.asarray(limit, dtype=float)
+
     def event(t, y):
-        return limit - np.max(np.abs(y))
+        return float(np.min(limit - np.abs(y)))
 
     event.terminal = True
     return event
@@ -78,14 +81,15 @@ class DenseSolution:
         return np.einsum("...ij,...j->...i", self.K(t), self.eta(t))
 
 
-def _integrate(fun, t_span, y0, what, scale):
-    sol = solve_ivp(
-        fun, t_span, y0, method="DOP853", rtol=RTOL, atol=RTOL * scale,
-        dense_output=True, events=_blowup_event(_BLOWUP * scale),
-    )
+def _integrate(fun, t_span, y0, what, scale, limits=None):
+    """DOP853 at ``rtol = RTOL``, ``atol = RTOL * scale``; a component past ``limits`` (default
+    ``_BLOWUP * scale``) is a blow-up."""
+    limits = _BLOWUP * scale if limits is None else limits
+    sol = integrate(fun, t_span, y0, what=what, method="DOP853", rtol=RTOL, atol=RTOL * scale, dense_output=True,
+                    events=_blowup_event(limits))
     if sol.status == 1 or not sol.success or not np.all(np.isfinite(sol.y)):
         t_bad = sol.t[-1] if sol.t.size else t_span[0]
-        why = f"|y| > {_BLOWUP * scale:.3g}" if sol.status == 1 else sol.message
+        why = "a component passed its bound" if sol.status == 1 else sol.message
         raise SolverError(
             f"{what} blew up near t={t_bad:.6g} ({why}): it has no solution on [0, T]; "
             f"shorten the horizon or weaken the mean field coupling"
@@ -134,7 +138,18 @@ def solve_dense(model, concept: str) -> DenseSolution:
 
     y0 = np.concatenate([model.x0, [0.0, 0.0], np.zeros(n * n), [0.0]])
     scale_f = max(1.0, float(np.max(np.abs(model.x0))))
-    fsol = _integrate(fwd, (0.0, T), y0, f"{concept.upper()} mean equation", scale_f)
+    # The forward system is linear in eta and cannot blow up in finite time; its bounds only
+    # catch overflow, relative to each block's own scale: eta ~ |x0|, the payoff integrals
+    # ~ |x0|^2 times the weights, the noise parts ~ the weights times the noise.
+    weight = max(1.0, float(np.max(np.abs(np.concatenate([(model.Q + model.Qbar).ravel(), model.G.ravel(),
+                                                            model.Gamma.ravel()])))))
+    quadratic = scale_f * scale_f * weight
+    if not np.isfinite(quadratic) or quadratic > 1e300:
+        raise SolverError(f"{concept.upper()} mean equation: the payoff scale |x0|^2 x (largest weight) = {quadratic:.3g} "
+                          f"is beyond double precision; rescale the state (x0 = {float(np.max(np.abs(model.x0))):.3g})")
+    limits = np.full(y0.size, _BLOWUP * quadratic)
+    limits[:n] = _BLOWUP * scale_f
+    fsol = _integrate(fwd, (0.0, T), y0, f"{concept.upper()} mean equation", scale_f, limits)
     yT = fsol.y[:, -1]
     eta_T = yT[:n]
     Pm_T = yT[n + 2: n + 2 + n * n].reshape(n, n)

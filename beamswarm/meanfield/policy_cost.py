@@ -19,8 +19,8 @@ of the social optimum (no Monte Carlo).
 from __future__ import annotations
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
+from .._ivp import integrate
 from ..errors import SolverError
 
 RTOL = 1e-11
@@ -52,7 +52,8 @@ def limit_cost(model, policy) -> float:
 
     y0 = np.concatenate([model.x0, model.Sigma0.ravel(), np.zeros(n * n), [0.0]])
     scale = max(1.0, float(np.max(np.abs(model.x0))))
-    sol = solve_ivp(rhs, (0.0, model.T), y0, method="DOP853", rtol=RTOL, atol=RTOL * scale)
+    sol = integrate(rhs, (0.0, model.T), y0, what=f"moment equations of policy '{policy.name}'", method="DOP853",
+                    rtol=RTOL, atol=RTOL * scale)
     if not sol.success or not np.all(np.isfinite(sol.y[:, -1])):
         raise SolverError(f"moment equations of policy '{policy.name}' failed: {sol.message}")
     yT = sol.y[:, -1]

@@ -87,6 +87,17 @@ def _check_pd(name: str, M: np.ndarray) -> None:
             f"field '{name}': expected a symmetric positive definite matrix, "
             f"got smallest eigenvalue {lam.min():.6g}"
         )
+    if lam.min() < MAX_CONDITION_INV * lam.max():
+        raise ModelError(
+            f"field '{name}': positive definite only to within rounding (eigenvalues {lam.min():.3g} to "
+            f"{lam.max():.3g}, condition number {lam.max() / lam.min():.3g} > {1 / MAX_CONDITION_INV:.0g}): "
+            f"its inverse cannot be computed accurately; rescale the controls"
+        )
+
+
+#: A positive definite weight whose eigenvalues spread over more than 1e12 is refused: solving
+#: with it loses more than 12 of double precision's 16 digits.
+MAX_CONDITION_INV = 1e-12
 
 
 @dataclass(frozen=True, repr=False)
