@@ -34,15 +34,14 @@ single-test level ``ALPHA_SINGLE = 0.05`` is within a binomial bound of 0.05.
 
 from __future__ import annotations
 
-import math
 from functools import lru_cache
 
 import numpy as np
 import pytest
-from scipy import stats
 
 from beamswarm.engine import simulate
 from beamswarm.exact import best_response, exact_cost
+from beamswarm.testing import binomial_count_interval, chi2_mean_test, z_test, z_test_known_variance
 from conftest import paper_model
 
 FAMILY_ALPHA = 0.01
@@ -61,28 +60,8 @@ MODELS = {"paper": paper_model(), "paper-shared": paper_model(shared=True)}
 
 
 # --------------------------------------------------------------------------- tests of a null
-def z_pvalue(samples, expected):
-    """Two-sided p-value of the z-test of ``mean(samples) == expected`` (sample std)."""
-    samples = np.asarray(samples, dtype=float)
-    z = (samples.mean() - expected) / (samples.std(ddof=1) / math.sqrt(samples.size))
-    return z, 2.0 * stats.norm.sf(abs(z))
-
-
-def z_pvalue_known_var(samples, expected, variance):
-    samples = np.asarray(samples, dtype=float)
-    z = (samples.mean() - expected) / math.sqrt(variance / samples.size)
-    return z, 2.0 * stats.norm.sf(abs(z))
-
-
-def chi2_mean_pvalue(samples, mu, Sigma):
-    """Exact test of ``E x = mu`` for iid ``x ~ N(mu, Sigma)`` rows (Sigma known, maybe singular)."""
-    samples = np.asarray(samples, dtype=float)
-    R = samples.shape[0]
-    lam, V = np.linalg.eigh(Sigma)
-    keep = lam > 1e-10 * max(1.0, lam.max())
-    d = (samples.mean(axis=0) - mu) @ V[:, keep]
-    chi = R * float(np.sum(d ** 2 / lam[keep]))
-    return chi, float(stats.chi2.sf(chi, keep.sum()))
+# z_test (sample standard error), z_test_known_variance and the exact chi2_mean_test are the
+# public ones of beamswarm.testing.
 
 
 def _msg(case, what, stat, p, extra=""):
@@ -127,28 +106,28 @@ def pvalues(case):
     dev, br, ex_dev = _deviate(case)
     N = case[2]
     out = {}
-    z, p = z_pvalue(res.cost, ex.J_population)
+    z, p = z_test(res.cost, ex.J_population)
     out["per-agent cost"] = (z, p, f"MC {res.cost_mean:.6g} vs exact {ex.J_population:.6g}")
-    z, p = z_pvalue(res.cost_agent0, ex.J_agent0)
+    z, p = z_test(res.cost_agent0, ex.J_agent0)
     out["agent-0 cost"] = (z, p, f"MC {res.cost_agent0_mean:.6g} vs exact {ex.J_agent0:.6g}")
-    chi, p = chi2_mean_pvalue(res.mean_T, ex.mean[-1], ex.mean_cov[-1])
+    chi, p = chi2_mean_test(res.mean_T, ex.mean[-1], ex.mean_cov[-1])
     out["E xbar_T (chi-square)"] = (chi, p, "")
     b = ex.mean[-1] - ex.eta[-1]
     Sig = ex.mean_cov[-1]
     V = np.sum((res.mean_T - ex.eta[-1]) ** 2, axis=1)
     var_V = 2.0 * np.sum(Sig * Sig) + 4.0 * b @ Sig @ b
-    z, p = z_pvalue_known_var(V, ex.mean_error[-1], var_V)
+    z, p = z_test_known_variance(V, ex.mean_error[-1], var_V)
     out["N E|xbar_T - eta_T|^2"] = (z, p, f"MC {N * V.mean():.5g} vs exact {N * ex.mean_error[-1]:.5g}")
-    z, p = z_pvalue(res.theta_sq_paths[:, -1], ex.theta_msq[-1])
+    z, p = z_test(res.theta_sq_paths[:, -1], ex.theta_msq[-1])
     out["E|theta_T|^2"] = (z, p, "")
-    z, p = z_pvalue(res.power_paths[:, -1], ex.attenuation[-1])
+    z, p = z_test(res.power_paths[:, -1], ex.attenuation[-1])
     out["attenuation at T"] = (z, p, "")
     gain = res.cost_agent0 - dev.cost_agent0  # same seed: common random numbers
-    z, p = z_pvalue(gain, br.epsilon)
+    z, p = z_test(gain, br.epsilon)
     out["deviation gain vs eps_N"] = (z, p, f"MC {gain.mean():.5g} vs exact {br.epsilon:.5g}")
-    z, p = z_pvalue(dev.cost_agent0, br.J_best)
+    z, p = z_test(dev.cost_agent0, br.J_best)
     out["best-response cost"] = (z, p, "")
-    z, p = z_pvalue(dev.cost, ex_dev.J_population)
+    z, p = z_test(dev.cost, ex_dev.J_population)
     out["per-agent cost with a deviator"] = (z, p, "")
     return out
 
@@ -200,7 +179,7 @@ def test_the_suite_has_power_against_a_discretization_bias():
     res, _ = _conform(case)
     md = MODELS[case[0]]
     cont = exact_cost(md, case[1], n_agents=case[2]).J_population
-    z, p = z_pvalue(res.cost, cont)
+    z, p = z_test(res.cost, cont)
     assert p < 1e-12, f"seed={case[3]}: z = {z:.3g} against the continuous cost should be far out"
 
 
@@ -217,13 +196,13 @@ def test_rejection_rate_is_alpha_over_many_seeds():
     rejections = {"mean": [], "cost": []}
     for seed in range(10_000, 10_000 + SEEDS):
         res = simulate(md, "mfg-feedback", n_agents=N, replicates=R, steps=K, rng=seed, save_every=K)
-        if chi2_mean_pvalue(res.mean_T, ex.mean[-1], ex.mean_cov[-1])[1] < ALPHA_SINGLE:
+        if chi2_mean_test(res.mean_T, ex.mean[-1], ex.mean_cov[-1])[1] < ALPHA_SINGLE:
             rejections["mean"].append(seed)
-        if z_pvalue(res.cost, ex.J_population)[1] < ALPHA_SINGLE:
+        if z_test(res.cost, ex.J_population)[1] < ALPHA_SINGLE:
             rejections["cost"].append(seed)
-    lo, hi = stats.binom.ppf([0.001, 0.999], SEEDS, ALPHA_SINGLE)
+    lo, hi = binomial_count_interval(SEEDS, ALPHA_SINGLE, 0.998)
     for what, seeds in rejections.items():
         assert lo <= len(seeds) <= hi, (
             f"{what}: {len(seeds)} of {SEEDS} seeds rejected at alpha={ALPHA_SINGLE}, "
-            f"expected in [{lo:.0f}, {hi:.0f}]; rejecting seeds {seeds}"
+            f"expected in [{lo}, {hi}]; rejecting seeds {seeds}"
         )
