@@ -16,6 +16,9 @@ compare, Comparison
     Monte Carlo beside exact theory: z-scores, p-values, a joint verdict
 sweep, SweepResult, run_sweep, open_sweep, load_sweep
     N-sweeps in memory, and into a resumable folder
+
+Statistical assertions for test suites are in :mod:`beamswarm.testing` (with a pytest plugin,
+:mod:`beamswarm.pytest_plugin`).
 """
 
 from .errors import BeamswarmError, ModelError, ScenarioError, SimulationError, SolverError
