@@ -6,6 +6,8 @@
 - :func:`best_response`, :func:`exploitability`: agent 0's exact best response to a
   population policy and the epsilon-Nash gap ``eps_N``.
 - :func:`gaussian_attenuation`: ``E exp(-a|theta|^2)`` for a Gaussian ``theta``.
+- :func:`offset_error`: the exact RMS error of the deterministic offset of ``mfg`` or
+  ``mfc`` against the measured mean, ``R^{-1}B'K_t (xbar^{-0}_t - eta_t)``.
 - :func:`social_optimum`, :func:`price_of_anarchy`: the cooperative optimum at finite N
   and ``PoA_N = J^N(policy) / J^N_soc``.
 
@@ -14,10 +16,12 @@ Derivations: docs/finite_n.md.
 
 from .best_response import BestResponse, best_response, exploitability
 from .moments import METHODS, ExactCost, exact_cost, gaussian_attenuation
+from .policy_offsets import OffsetError, offset_error
 from .social import SocialOptimum, price_of_anarchy, social_optimum
 
 __all__ = [
     "METHODS", "ExactCost", "exact_cost", "gaussian_attenuation",
     "BestResponse", "best_response", "exploitability",
+    "OffsetError", "offset_error",
     "SocialOptimum", "social_optimum", "price_of_anarchy",
 ]
