@@ -256,3 +256,58 @@ def plot_exact(ex, ax=None, *, state_names=None):
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7)
     return ax
+
+
+def plot_levels_and_differences(times, levels, differences, *, ylabel, difference_label, title, xlabel,
+                                exact_label="exact", level=0.95):
+    """Levels of several series (top) and pathwise differences of pairs of them (bottom).
+
+    Each series is a Monte Carlo mean with its ``level`` band (``mean +- z stderr``) and an
+    exact line (dashed); a difference ``a - b`` is drawn in the colour of ``a``.
+
+    Parameters
+    ----------
+    times : ndarray (S,)
+    levels : dict
+        ``{name: (mean, stderr, exact)}``, arrays of shape ``(S,)``.
+    differences : dict
+        ``{(a, b): (mean, stderr, exact)}`` for the difference ``a - b`` of two levels (on the
+        same random numbers, so its standard error is that of the pathwise difference).
+    ylabel, difference_label, title, xlabel : str
+        Labels of the top and bottom y axes, the title and the time axis (with units).
+    exact_label : str
+        Legend text of the exact lines of the levels (e.g. ``"exact (Euler, K=200)"``).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from .stats import z_quantile
+
+    plt = _plt()
+    cycle = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    colors = {name: cycle[i % len(cycle)] for i, name in enumerate(levels)}
+    z = z_quantile(level)
+    band = f"{level:.0%} band"
+    fig, (ax, axd) = plt.subplots(2, 1, figsize=(8, 7.5), sharex=True, height_ratios=(3, 2))
+    for name, (m, se, ex) in levels.items():
+        ax.fill_between(times, m - z * se, m + z * se, color=colors[name], alpha=0.25, lw=0)
+        ax.plot(times, m, color=colors[name], lw=1.2, label=f"{name}: Monte Carlo mean, {band}")
+        ax.plot(times, ex, color=colors[name], lw=1.0, ls="--", label=f"{name}: {exact_label}")
+    for (a, b), (d, se, ex) in differences.items():
+        color = colors.get(a, "k")
+        axd.fill_between(times, d - z * se, d + z * se, color=color, alpha=0.25, lw=0)
+        axd.plot(times, d, color=color, lw=1.2, label=f"{a} - {b}: Monte Carlo (same noise), {band}")
+        axd.plot(times, ex, color=color, lw=1.0, ls="--", label=f"{a} - {b}: exact")
+    axd.axhline(0.0, color="0.5", lw=0.6)
+    ax.set_ylabel(ylabel)
+    axd.set_ylabel(difference_label)
+    ax.set_title(title)
+    axd.set_xlabel(xlabel)
+    ax.legend(fontsize=7, ncol=2)
+    if differences:
+        axd.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+    axd.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig

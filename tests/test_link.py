@@ -20,10 +20,11 @@ from beamswarm.errors import ModelError
 from beamswarm.exact import exact_cost
 from beamswarm.exact.quadratic_forms import gaussian_quadratic_tail
 from beamswarm import link
-from beamswarm.link import (LINK_QUANTITIES, Estimate, exact_link_values, exact_outage, link_metrics,
-                            mean_estimate, mean_power_factor, monte_carlo_link_values, outage_probability,
-                            outage_threshold, power_factor, quadratic_tail, rms_estimate, theta_law,
-                            time_average, two_sided_p_value, z_score)
+from beamswarm.link import (LINK_PATHS, LINK_QUANTITIES, STUDY_QUANTITIES, Estimate, exact_link_paths,
+                            exact_link_values, exact_outage, link_metrics, link_study, mean_estimate,
+                            mean_path_estimate, mean_power_factor, monte_carlo_link_paths, monte_carlo_link_values,
+                            outage_probability, outage_threshold, power_factor, quadratic_tail, rms_estimate,
+                            rms_path_estimate, theta_law, time_average, two_sided_p_value, z_score)
 
 from conftest import ROOT, paper_model
 
@@ -373,6 +374,67 @@ def test_monte_carlo_link_values_match_exact(scenario, tau, method):
         assert abs(z) <= z_crit, (
             f"{scenario} {q}: MC {mc[q].value:.5g} +- {mc[q].stderr:.2g} vs exact {values[q]:.5g}, z = {z:.2f} > "
             f"{z_crit:.2f} (alpha {alpha} Bonferroni over {len(LINK_QUANTITIES)}, seed {seed}, N={N}, R={R}, K={K})")
+
+
+def test_path_estimates_are_the_scalar_estimates_at_each_time():
+    rng = np.random.default_rng(11)
+    v = rng.gamma(2.0, size=(30, 5))
+    w = v + 0.1 * rng.normal(size=(30, 5))
+    for path, scalar in ((mean_path_estimate, mean_estimate), (rms_path_estimate, rms_estimate)):
+        e, d = path(v), path(v) - path(w)
+        for s in range(5):
+            es, ds = scalar(v[:, s]), scalar(v[:, s]) - scalar(w[:, s])
+            assert e.value[s] == pytest.approx(es.value, rel=1e-14)
+            assert e.stderr[s] == pytest.approx(es.stderr, rel=1e-12)
+            assert d.stderr[s] == pytest.approx(ds.stderr, rel=1e-12)
+    assert np.all(rms_path_estimate(np.zeros((4, 3))).stderr == 0.0)
+    assert np.all(np.isnan(mean_path_estimate(v[:1]).stderr))
+    with pytest.raises(ValueError, match="replicates"):
+        mean_path_estimate(v) - mean_path_estimate(v[:10])
+
+
+def test_link_paths_end_at_the_terminal_values():
+    model = _azel()
+    res = simulate(model, "mfg", n_agents=4, replicates=12, steps=8, rng=5, save_every=1, return_final_states=True)
+    paths, values = monte_carlo_link_paths(res), monte_carlo_link_values(model, res, tau=0.5)
+    assert set(paths) == set(LINK_PATHS)
+    for kind, q in (("power", "power_T"), ("rms", "rms_T")):
+        assert paths[kind].value.shape == res.save_times.shape
+        assert paths[kind].value[-1] == pytest.approx(values[q].value, rel=1e-14)
+        assert paths[kind].stderr[-1] == pytest.approx(values[q].stderr, rel=1e-12)
+    ex = exact_cost(model, "mfg", n_agents=4, steps=8)
+    exact = exact_link_paths(ex)
+    np.testing.assert_allclose(exact["rms"] ** 2, ex.theta_msq, rtol=1e-14)
+    np.testing.assert_array_equal(exact["power"], ex.attenuation)
+
+
+def test_link_study_pairs_joint_check_and_verdicts():
+    """The pair rows are the differences of the policy rows, the common random numbers hold, the
+    joint check is the Bonferroni bound at alpha (it passes at this seed), verdicts follow the signs."""
+    alpha, seed = 0.01, 8
+    model = _azel()
+    study = link_study(model, ("mfg", "mfg-feedback"), n_agents=4, replicates=30, steps=10, seed=seed, tau=0.8,
+                       exploitability=False)
+    assert study.pairs() == [("mfg", "mfg-feedback")] and study.common_numbers and not study.eps_N
+    df = study.table()
+    rows = df.set_index(["policy", "quantity"])
+    for q in STUDY_QUANTITIES:
+        d = rows.loc[("mfg - mfg-feedback", q)]
+        assert d.exact == pytest.approx(rows.loc[("mfg", q)].exact - rows.loc[("mfg-feedback", q)].exact, abs=1e-15)
+    check = study.joint_check(alpha)
+    ok = np.isfinite(df["z"]) & df["tested"]
+    assert check.tested == ok.sum() and check.tested + check.untested == 3 * len(STUDY_QUANTITIES)
+    assert check.z_crit == pytest.approx(stats.norm.ppf(1 - alpha / (2 * check.tested)), rel=1e-12)
+    assert check.passed, f"max |z| {check.max_abs_z:.2f} > {check.z_crit:.2f} (alpha {alpha}, seed {seed})"
+    for v in study.pair_verdicts("mfg", "mfg-feedback"):
+        d = rows.loc[("mfg - mfg-feedback", v.quantity)]
+        assert v.mc.value == d.mc and v.exact == d.exact
+        if v.quantity in ("cost", "rms_T", "outage_T") and v.exact != 0.0:
+            assert v.worse == (v.exact > 0)
+    with pytest.raises(ValueError, match="threshold"):
+        link_study(model, ("mfg",), n_agents=2, replicates=2, steps=2, seed=0, tau=1.5)
+    with pytest.raises(ValueError, match="unknown"):
+        link_study(model, ("nash",), n_agents=2, replicates=2, steps=2, seed=0, tau=0.5)
 
 
 def test_monte_carlo_link_values_need_final_states():

@@ -53,3 +53,27 @@ def test_script_refuses_bad_threshold(study_module, root, tmp_path):
     with pytest.raises(SystemExit) as exc:
         study_module.main([str(root / "scenarios" / "azel.toml"), str(tmp_path), "--threshold", "1.5"])
     assert exc.value.code == 2
+
+
+def test_report_template_has_every_block(study_module):
+    blocks = study_module.text_blocks()
+    assert set(blocks) >= {"labels", "short", "header", "left_out", "pairs", "exploitability", "discussion",
+                           "pair_bullet", "exploitability_bullet", "not_equilibrium", "equilibrium_at_inf",
+                           "size_bullet", "scale_bullet", "closing", "common_same", "common_differ"}
+    assert set(study_module.named_lines(blocks["labels"], unit="mrad", tau=0.5)) == set(study_module.QUANTITIES)
+    assert set(study_module.named_lines(blocks["short"])) == set(study_module.QUANTITIES)
+    with pytest.raises(ValueError, match="larger than"):
+        study_module.text_blocks(max_bytes=100)
+
+
+def test_plot_levels_and_differences_draws_arrays():
+    from beamswarm.plotting import plot_levels_and_differences
+
+    t = np.linspace(0.0, 1.0, 5)
+    one = (np.ones(5), 0.1 * np.ones(5), np.ones(5))
+    fig = plot_levels_and_differences(t, {"a": one, "b": one}, {("a", "b"): (0 * t, 0.1 + 0 * t, 0 * t)},
+                                      ylabel="y", difference_label="dy", title="T", xlabel="t [s]")
+    top, bottom = fig.axes
+    assert top.get_title() == "T" and bottom.get_xlabel() == "t [s]"
+    assert len(top.get_lines()) == 4 and len(bottom.get_lines()) == 3   # MC + exact per series; + zero line
+    assert top.get_lines()[0].get_color() == bottom.get_lines()[0].get_color()   # a - b in the colour of a

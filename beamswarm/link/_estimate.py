@@ -63,6 +63,56 @@ class Estimate:
         return Estimate(self.value - other.value, self.influence - other.influence)
 
 
+@dataclass(frozen=True)
+class PathEstimate:
+    """Monte Carlo estimates on a time grid, each with its per-replicate influence.
+
+    The time-series version of :class:`Estimate`: ``value[s]`` estimates a quantity at save
+    time ``s`` and ``influence[:, s]`` is its linearisation over replicates.
+
+    Attributes
+    ----------
+    value : ndarray (S,)
+    influence : ndarray (R, S)
+        Each column sums to zero.
+    """
+
+    value: np.ndarray
+    influence: np.ndarray = field(repr=False)
+
+    @property
+    def stderr(self) -> np.ndarray:
+        """``std(influence, ddof=1, axis=0) / sqrt(R)``, shape ``(S,)``."""
+        R = self.influence.shape[0]
+        if R < 2:
+            return np.full(self.influence.shape[1:], np.nan)
+        return np.std(self.influence, axis=0, ddof=1) / math.sqrt(R)
+
+    def __sub__(self, other: "PathEstimate") -> "PathEstimate":
+        if self.influence.shape != other.influence.shape:
+            raise ValueError(f"estimates over different replicates or grids: {self.influence.shape} vs "
+                             f"{other.influence.shape}")
+        return PathEstimate(self.value - other.value, self.influence - other.influence)
+
+
+def mean_path_estimate(paths) -> PathEstimate:
+    """Replicate mean ``(1/R) sum_r v_r(t_s)`` of per-replicate paths ``(R, S)``, influence ``v_r - vbar``."""
+    v = np.asarray(paths, dtype=float)
+    m = v.mean(axis=0)
+    return PathEstimate(m, v - m)
+
+
+def rms_path_estimate(mean_square_paths) -> PathEstimate:
+    """``sqrt(mean_r m_r(t_s))`` from per-replicate mean-square paths ``(R, S)`` (delta method).
+
+    Influence ``(m_r - mbar) / (2 sqrt(mbar))`` at each time, as in :func:`rms_estimate`.
+    """
+    v = np.asarray(mean_square_paths, dtype=float)
+    mbar = v.mean(axis=0)
+    root = np.sqrt(mbar)
+    return PathEstimate(root, (v - mbar) / (2.0 * np.where(root > 0, root, 1.0)))
+
+
 def mean_estimate(values) -> Estimate:
     """The sample mean ``vbar = (1/R) sum_r v_r`` of per-replicate values, influence ``v_r - vbar``."""
     v = np.asarray(values, dtype=float).reshape(-1)
@@ -90,4 +140,5 @@ def z_score(estimate: Estimate, exact: float) -> float:
 two_sided_p_value = stats.two_sided_p
 
 
-__all__ = ["Estimate", "mean_estimate", "rms_estimate", "z_score", "two_sided_p_value"]
+__all__ = ["Estimate", "mean_estimate", "rms_estimate", "PathEstimate", "mean_path_estimate", "rms_path_estimate",
+           "z_score", "two_sided_p_value"]

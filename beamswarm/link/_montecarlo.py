@@ -12,12 +12,14 @@ import math
 import numpy as np
 
 from ..errors import SimulationError, SolverError
-from ._estimate import Estimate, mean_estimate, rms_estimate
+from ._estimate import Estimate, PathEstimate, mean_estimate, mean_path_estimate, rms_estimate, rms_path_estimate
 from ._law import theta_law
 from ._metrics import OutageProbability, exact_outage, outage_threshold, time_average
 
 #: The link quantities, the same keys on the Monte Carlo and the exact side.
 LINK_QUANTITIES = ("rms_T", "rms_avg", "power_T", "power_avg", "outage_T")
+#: The link quantities over time, the same keys on the Monte Carlo and the exact side.
+LINK_PATHS = ("power", "rms")
 
 
 def outage_fraction(model, final_states, *, tau) -> np.ndarray:
@@ -62,6 +64,29 @@ def monte_carlo_link_values(model, result, *, tau) -> dict[str, Estimate]:
     }
 
 
+def monte_carlo_link_paths(result) -> dict[str, PathEstimate]:
+    """Monte Carlo estimates of :data:`LINK_PATHS` on the run's save grid, with standard errors.
+
+    ``power(t) = E h_t`` (replicate mean of the per-replicate power factor paths) and
+    ``rms(t) = sqrt(E|theta_t|^2)`` (delta method on the per-replicate mean squares), each a
+    per-agent average; the per-replicate influence makes pathwise differences of two runs on
+    the same random numbers (``a - b``) carry the right, smaller, standard error.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A run that kept its per-replicate paths (``power_paths``, ``theta_sq_paths``).
+    """
+    if result.theta_sq_paths is None or result.power_paths is None:
+        raise SimulationError("the run kept no per-replicate paths; simulate with fewer replicates or steps")
+    return {"power": mean_path_estimate(result.power_paths), "rms": rms_path_estimate(result.theta_sq_paths)}
+
+
+def exact_link_paths(exact) -> dict[str, np.ndarray]:
+    """Exact :data:`LINK_PATHS` on ``exact.times``: ``E h_t`` and ``sqrt(E|theta_t|^2)``."""
+    return {"power": np.asarray(exact.attenuation, dtype=float), "rms": np.sqrt(exact.theta_msq)}
+
+
 def exact_link_values(model, exact, *, tau) -> tuple[dict[str, float], OutageProbability]:
     """Exact :data:`LINK_QUANTITIES` from an :class:`~beamswarm.exact.ExactCost`.
 
@@ -90,4 +115,5 @@ def exact_link_values(model, exact, *, tau) -> tuple[dict[str, float], OutagePro
     }, outage
 
 
-__all__ = ["LINK_QUANTITIES", "outage_fraction", "monte_carlo_link_values", "exact_link_values"]
+__all__ = ["LINK_QUANTITIES", "LINK_PATHS", "outage_fraction", "monte_carlo_link_values", "exact_link_values",
+           "monte_carlo_link_paths", "exact_link_paths"]
