@@ -9,17 +9,20 @@ import runpy
 import sys
 from pathlib import Path
 
+import numba
 import numpy as np
 import pytest
 from scipy import stats
 
 from beamswarm.engine import CHUNK, SimulationNoise, concat_results, simulate
 from beamswarm.engine import _kernels as kn
+from beamswarm.engine import _jit, _normal
+from beamswarm.engine._kernels import bulk, drivers, fastexp, layout, replicate
 from beamswarm.errors import BeamswarmError, ModelError, SimulationError
 from beamswarm.meanfield._continuous import dense
-from beamswarm.model import LQModel
+from beamswarm.model import LQModel, load_scenario
 from beamswarm.policy import AffinePolicy, build_policy
-from conftest import paper_model
+from conftest import SCENARIOS, paper_model
 
 ROOT = Path(__file__).resolve().parents[1]
 SEED = 20240611
@@ -186,30 +189,110 @@ def test_limit_paths_are_the_mean_field_recursion_with_the_common_noise():
     assert simulate(plain, "mfg", n_agents=N, replicates=2, steps=K, rng=SEED).limit_paths is None
 
 
-def test_unrolled_kernels_match_generic_kernel_bitwise():
+def scalar_common_noise_model():
+    """The scalar scenario's model with a common noise added (n = m = p = 1: the narrowest
+    scratch rows of the engine)."""
+    return LQModel(A=[[0.5]], B=[[1.0]], Gamma=[[0.3]], D=[[0.4]], D0=[[0.3]], Q=[[1.0]], Qbar=[[0.5]], Q_T=[[1.0]],
+                   Qbar_T=[[0.5]], R=[[1.0]], S=[[1.0]], S_T=[[1.0]], x0=[1.0], Sigma0=[[0.25]], T=1.0, C=[[1.0]],
+                   divergence=1.0, name="scalar-common")
+
+
+@pytest.mark.parametrize("name", [path.stem for path in SCENARIOS] + ["scalar-common-noise"])
+def test_chaos_is_the_distance_of_the_final_states(name):
+    """Regression (scratch rows too short for the bulk's totals in scalar models): the engine's
+    E|x_T - y_T|^2 per replicate equals the mean over the agents of the returned final states'
+    squared distance to their twins, to rounding (one sum of N terms: N ulp of the largest
+    term), and is never negative; for every shipped scenario and a scalar model with common noise."""
+    model = scalar_common_noise_model() if name == "scalar-common-noise" else load_scenario(
+        ROOT / "scenarios" / f"{name}.toml").model
+    for n_agents in (2, 5):
+        res = simulate(model, "mfg", n_agents=n_agents, replicates=20, steps=20, rng=SEED, coupling=True,
+                       return_final_states=True)
+        terms = np.sum((res.final_states - res.final_twin_states) ** 2, axis=-1)
+        direct = terms.mean(axis=1)
+        tol = 4 * n_agents * np.finfo(float).eps * terms.max(axis=1)
+        context = f"{name}, N={n_agents} (seed {SEED})"
+        assert np.all(np.abs(res.chaos_T_replicates - direct) <= tol), (
+            f"{context}: engine {res.chaos_T_replicates[:4]} vs direct {direct[:4]}")
+        assert np.all(res.chaos_T_replicates >= 0.0), context
+        assert np.all(res.chaos_paths >= 0.0), context
+
+
+def test_kernel_cache_is_stamped_by_every_kernel_file(tmp_path):
+    """numba's cache checks only a function's own file; the engine's kernels are stamped with the
+    contents of every kernel file, so an edit anywhere (a comment too) invalidates all of them."""
+    copies = []
+    for path in _jit.KERNEL_FILES:
+        copy = tmp_path / path.parent.name / path.name
+        copy.parent.mkdir(exist_ok=True)
+        copy.write_bytes(path.read_bytes())
+        copies.append(copy)
+    assert _jit.source_stamp(copies) == _jit.source_stamp()
+    for copy in copies:
+        text = copy.read_bytes()
+        copy.write_bytes(text + b"# an edit\n")
+        assert _jit.source_stamp(copies) != _jit.source_stamp(), copy.name
+        copy.write_bytes(text)
+        assert _jit.source_stamp(copies) == _jit.source_stamp(), copy.name
+    # every kernel file of the engine is covered, and every compiled kernel uses the stamped cache
+    engine = Path(_jit.__file__).parent
+    with_kernels = {Path(m.__file__) for m in (bulk, fastexp, layout, replicate, drivers, _normal)}
+    assert with_kernels <= set(_jit.KERNEL_FILES)
+    assert set(engine.glob("_kernels/*.py")) <= set(_jit.KERNEL_FILES)
+    dispatchers = [obj for m in (bulk, fastexp, layout, replicate, drivers, _normal) for obj in vars(m).values()
+                   if isinstance(obj, numba.core.registry.CPUDispatcher) and obj.py_func.__module__ == m.__name__]
+    assert len(dispatchers) > 20
+    for d in dispatchers:
+        if d.targetoptions.get("inline") == "always":  # compiled into its callers, no cache of its own
+            continue
+        assert isinstance(d._cache, _jit.KernelCache), d.py_func.__qualname__
+        assert d._cache._impl.locator.get_source_stamp() == _jit.source_stamp()
+    for d in (kn.run_block, kn.run_chunked, kn.init_chunked):
+        assert isinstance(d._cache, _jit.KernelCache)
+    with pytest.raises(RuntimeError, match="KERNEL_FILES"):
+        _jit.kernel(lambda: None)
+
+
+def pass_case(g, no, qo, rows, coupling, n=3, p=2, steps=4):
+    """Kernel tuples for a bulk pass over the rows ``1 .. rows-1`` (chunk 1) of one replicate."""
+    mats = np.zeros((kn.N_MATS, n, n))
+    mats[kn.MAT_DO, :no, :qo] = g.random((no, qo))
+    mats[kn.MAT_C, :p, :n] = g.random((p, n))
+    model = kn.Model(mats=mats, own=np.arange(no), shr=np.arange(no, n), x0=np.zeros(n), n=n, m=1, p=p, q0=0, qo=qo,
+                     pw=2.0, width=kn.scratch_width(n, 1, p))
+    plan = kn.Plan(dt=0.1, n_agents=float(rows + 1), n_steps=steps, coupling=coupling,
+                   gains=np.zeros((steps, 2, 1, 2 * n + 1)), Phi=g.random((steps, no, no)),
+                   Phiy=g.random((steps, no, no)), H=np.zeros((steps + 1, 2, no, no)),
+                   save_slot=np.full(steps + 1, -1), chunk_rows=np.array([0, 1, rows]))
+    batch = kn.new_batch(1, rows, no, True, 2, n, 1, p, np.zeros((1, 1, 2 * n + 3)), np.zeros((1, kn.N_SCALARS)),
+                         np.full(1, -1))
+    batch.x[...] = g.random(batch.x.shape)
+    batch.y[...] = g.random(batch.y.shape)
+    batch.work[...] = g.random(batch.work.shape)
+    return model, plan, batch
+
+
+def copy_batch(batch):
+    return kn.Batch(*(a.copy() for a in batch))
+
+
+def test_specialised_passes_match_the_generic_pass_bitwise():
+    """make_pass compiled for fixed sizes (every case of SPECIALISED, which bulk_pass picks) does
+    the generic pass's arithmetic: states, moments, power and chaos equal bit for bit."""
     g = np.random.default_rng(SEED)
-    n, p, rows, K = 3, 2, 37, 4
-    for no, qo in ((2, 0), (2, 1), (2, 2), (1, 0), (1, 1)):
-        own = np.arange(no)
-        x, y = g.random((1, rows, no)), g.random((1, rows, no))
-        z = g.standard_normal((1, 1, rows + 1, qo))
-        mats = np.zeros((kn.N_MATS, 3, 3))
-        mats[kn.MAT_DO, :no, :qo] = g.random((no, qo))
-        mats[kn.MAT_C, :p, :n] = g.random((p, n))
-        dims = np.array([n, 1, p, 0, qo])
-        Phi, Phiy = g.random((K, no, no)), g.random((K, no, no))
-        work = g.random((1, kn.work_width(n, no, p)))
+    rows = 37
+    for no, qo in bulk.SPECIALISED:
         for coupling in (False, True):
+            model, plan, batch = pass_case(g, no, qo, rows, coupling)
+            z = g.standard_normal((1, 1, rows + 1, qo))
             for update, save in ((True, False), (True, True), (False, True)):
-                x1, y1, x2, y2 = x.copy(), y.copy(), x.copy(), y.copy()
-                p1, p2 = np.zeros((1, 2, kn.part_width(no))), np.zeros((1, 2, kn.part_width(no)))
-                status = np.full(1, -1)
-                kn.pass_generic(x1, y1, 0, 1, 1, rows, z, 0, 1, own, mats, qo, p, Phi, Phiy, 2, work, 2.0, coupling,
-                                update, save, p1, 1, status)
-                kn.chunk_pass(x2, y2, 1, rows, z, 1, own, mats, dims, Phi, Phiy, 2, work, 2.0, coupling, update, save,
-                              p2, 1, status)
-                assert np.array_equal(x1, x2) and np.array_equal(y1, y2) and np.array_equal(p1, p2), (no, qo)
-                assert np.any(p1 != 0.0)
+                generic, special = copy_batch(batch), copy_batch(batch)
+                bulk.pass_generic(model, plan, generic, 2, 0, 1, 1, z, 0, 1, update, save)
+                bulk.bulk_pass(model, plan, special, 2, 0, 1, 1, z, 0, 1, update, save)
+                case = f"no={no}, qo={qo}, coupling={coupling}, update={update}, save={save} (seed {SEED})"
+                for name in ("x", "y", "part"):
+                    assert np.array_equal(getattr(generic, name), getattr(special, name)), f"{name}: {case}"
+                assert np.any(generic.part != 0.0), case
 
 
 def test_kernel_exp_is_within_one_ulp_of_numpy():
@@ -219,46 +302,42 @@ def test_kernel_exp_is_within_one_ulp_of_numpy():
     g = np.random.default_rng(SEED)
     x = np.concatenate([-700.0 * g.random(200_000), -g.random(50_000), [0.0, -0.0, -1e-300, -700.0]])
     got = x.copy()
-    kn.exp_nonpositive(got, got.size)
+    fastexp.exp_nonpositive(got, got.size)
     want = np.exp(x)
     assert np.max(np.abs(got - want) / np.spacing(want)) <= 2.0
     tiny = np.array([-746.0, -1e5, -np.inf, np.nan])
-    kn.exp_nonpositive(tiny, tiny.size)
+    fastexp.exp_nonpositive(tiny, tiny.size)
     assert np.all(tiny <= 5e-324) and np.all(tiny >= 0.0)
     # an argument's value does not depend on its position (vector body or scalar remainder),
     # which keeps the power sums independent of how replicates share a buffer
     one = np.empty(1)
     for i in range(0, x.size, 997):
         one[0] = x[i]
-        kn.exp_nonpositive(one, 1)
+        fastexp.exp_nonpositive(one, 1)
         assert one[0] == got[i], x[i]
     shifted = x.copy()
-    kn.exp_nonpositive(shifted[3:], x.size - 3)
+    fastexp.exp_nonpositive(shifted[3:], x.size - 3)
     assert np.array_equal(shifted[3:], got[3:])
 
 
 def test_overflow_flag_is_exact_at_the_threshold():
     """The pass clears a chunk from its moments and otherwise looks at every state: one state
-    just past the threshold (or NaN) is flagged, one just below is not."""
+    just past the threshold (or NaN) is flagged, one just below is not, by the generic and by
+    the specialised pass."""
+    g = np.random.default_rng(SEED)
     no, rows = 2, 50
-    own = np.arange(no)
-    mats = np.zeros((kn.N_MATS, 2, 2))
-    work = np.zeros((1, kn.work_width(no, no, 1)))
-    Phi = np.eye(no)[None]
+    model, plan, batch = pass_case(g, no, 0, rows, False, n=2, p=1)
+    plan = plan._replace(Phi=np.tile(np.eye(no), (4, 1, 1)), chunk_rows=np.array([0, 0, rows]))
+    batch.work[...] = 0.0
+    z = np.zeros((1, 1, rows, 0))
+    flag = kn.part_width(no) - 1
     for value, flagged in ((kn.OVERFLOW, False), (np.nextafter(kn.OVERFLOW, np.inf), True), (np.nan, True),
                            (-0.9 * kn.OVERFLOW, False)):
-        x = np.ones((1, rows, no))
-        x[0, 17, 1] = value
-        part = np.zeros((1, 1, kn.part_width(no)))
-        kn.pass_generic(x, x[:, :0], 0, 1, 0, rows, np.zeros((1, 1, rows, 0)), 0, 0, own, mats, 0, 1, Phi, Phi, 0,
-                        work, 1.0, False, True, False, part, 0, np.full(1, -1))
-        assert part[0, 0, -1] == (1.0 if flagged else 0.0), value
-        # the unrolled pass (its test inline) gives the same verdict
-        x2 = np.ones((1, rows, no))
-        x2[0, 17, 1] = value
-        kn.chunk_pass(x2, x2[:, :0], 0, rows, np.zeros((1, 1, rows, 0)), 0, own, mats, np.array([no, 1, 1, 0, 0]),
-                      Phi, Phi, 0, work, 1.0, False, True, False, part, 0, np.full(1, -1))
-        assert part[0, 0, -1] == (1.0 if flagged else 0.0), value
+        for run in (bulk.pass_generic, bulk.bulk_pass):
+            batch.x[...] = 1.0
+            batch.x[0, 17, 1] = value
+            run(model, plan, batch, 0, 0, 1, 1, z, 0, 0, True, False)
+            assert batch.part[0, 1, flag] == (1.0 if flagged else 0.0), (value, run)
 
 
 # ----------------------------------------------------------------------------- convergence
@@ -500,9 +579,7 @@ def test_policy_name_and_default_steps():
 def test_cli_simulate_json(capsys):
     from beamswarm.cli import main
 
-    path = ROOT / "scenarios" / "paper.toml"
-    if not path.exists():
-        pytest.skip("scenarios/paper.toml is not there")
+    path = ROOT / "scenarios" / "paper.toml"  # shipped with the repository, beside tests/
     rc = main(["simulate", str(path), "--agents", "20", "--replicates", "3", "--steps", "20", "--seed", "4",
                "--threads", "2", "--coupling", "--json"])
     assert rc == 0

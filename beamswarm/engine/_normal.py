@@ -25,9 +25,8 @@ accepted by one and rejected by the other there, which would make the streams pa
 distribution is the exact normal either way, up to the tables' rounding.
 
 The chunk-parallel driver of :mod:`beamswarm.engine._kernels` compiles ``_fill`` into its own
-code, and numba's on-disk cache only notices changes to a function's own file: after editing
-this file, delete the cache (``find beamswarm -name '*.nb[ci]' -delete``). The drivers'
-bitwise-agreement test fails on a stale cache.
+code; every kernel's cache is stamped with all kernel files (:mod:`beamswarm.engine._jit`), so
+an edit here recompiles it.
 """
 
 from __future__ import annotations
@@ -36,6 +35,8 @@ import math
 
 import numba
 import numpy as np
+
+from ._jit import kernel
 
 #: Layers of the ziggurat.
 LAYERS = 256
@@ -98,7 +99,7 @@ def _next(a, b, c, w):
     return t, b ^ (b >> _U11), c + (c << _U3), ((c << _U24) | (c >> _U40)) + t, w + _U1
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _advance(state, rounds):
     a, b, c, w = state[0], state[1], state[2], state[3]
     for _ in range(rounds):
@@ -106,7 +107,7 @@ def _advance(state, rounds):
     state[0], state[1], state[2], state[3] = a, b, c, w
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def fill_raw(state, out):
     """Fill ``out`` (``uint64``) with the raw 64-bit outputs of SFC64; ``state`` advances in place."""
     a, b, c, w = state[0], state[1], state[2], state[3]
@@ -116,7 +117,7 @@ def fill_raw(state, out):
     state[0], state[1], state[2], state[3] = a, b, c, w
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _slow(state, r, ki, wi, fi):
     """The rest of one draw whose first 64 bits ``r`` fell outside the rectangles (1.5%).
 
@@ -149,7 +150,7 @@ def _slow(state, r, ki, wi, fi):
     return x
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _fill(state, flat, ki, wi, fi):
     a, b, c, w = state[0], state[1], state[2], state[3]
     for j in range(flat.size):
@@ -192,7 +193,7 @@ _U32 = np.uint64(32)
 _POOL = 4
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _words(value, out, at):
     """The 32-bit words of the non-negative ``value``, least significant first (``0`` is one
     word), written to ``out[at:]``; returns the new end."""
@@ -207,7 +208,7 @@ def _words(value, out, at):
     return at
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _hashmix(value, h, mult):
     """SeedSequence's hash of one word: ``(hashed value, next hash constant)``."""
     v = (value ^ h) & _M32
@@ -216,13 +217,13 @@ def _hashmix(value, h, mult):
     return v ^ (v >> _U16), h
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def _mix(x, y):
     r = (_SS_MIX_L * x - _SS_MIX_R * y) & _M32
     return r ^ (r >> _U16)
 
 
-@numba.njit(cache=True, nogil=True)
+@kernel
 def seeded_states(seed_words, keys, out):
     """``out[k]`` = the SFC64 state of ``SFC64(SeedSequence(seed, spawn_key=keys[k]))``.
 

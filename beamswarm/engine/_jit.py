@@ -1,0 +1,96 @@
+"""The decorator of every engine kernel: ``numba.njit(cache=True, nogil=True)`` with a cache
+that goes stale when *any* kernel source changes.
+
+numba's on-disk cache of a function is keyed by the function's own bytecode and stamped with
+its own file only, so a kernel that calls (and compiles in) a helper of another file would
+keep its stale machine code after an edit of that helper. The engine's kernels live in
+:data:`KERNEL_FILES`; their cache index is stamped with a digest of all of those files'
+contents (:func:`source_stamp`), so editing any of them, a comment included, recompiles every
+kernel on its next call. The cache folder is numba's usual one (``__pycache__`` beside the
+source, or ``NUMBA_CACHE_DIR``).
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import os
+from pathlib import Path
+
+import numba
+from numba.core import caching
+
+_HERE = Path(__file__).resolve().parent
+
+
+def kernel_files() -> tuple[Path, ...]:
+    """The engine's kernel sources: ``_kernels/*.py``, the normals and this file."""
+    return tuple(sorted((_HERE / "_kernels").glob("*.py"))) + (_HERE / "_normal.py", _HERE / "_jit.py")
+
+
+#: Source files whose contents stamp every kernel's cache.
+KERNEL_FILES = kernel_files()
+
+
+@functools.lru_cache(maxsize=None)
+def _file_digest(path: str, st_mtime: float, st_size: int) -> bytes:
+    # (mtime, size) in the key only so that a file changed while the process runs is read again
+    with open(path, "rb") as f:
+        return hashlib.sha256(f.read()).digest()
+
+
+def source_stamp(paths=None) -> str:
+    """SHA-256 over the names and contents of ``paths`` (default :data:`KERNEL_FILES`)."""
+    h = hashlib.sha256()
+    for path in KERNEL_FILES if paths is None else paths:
+        path = os.fspath(path)
+        st = os.stat(path)
+        h.update(os.path.basename(path).encode() + b"\0")
+        h.update(_file_digest(path, st.st_mtime, st.st_size))
+    return h.hexdigest()
+
+
+class _AllKernelsStamp:
+    """Locator mixin: the cache is fresh only for the current contents of every kernel file."""
+
+    def get_source_stamp(self):
+        return source_stamp()
+
+
+class _UserProvidedLocator(_AllKernelsStamp, caching.UserProvidedCacheLocator):
+    pass
+
+
+class _InTreeLocator(_AllKernelsStamp, caching.InTreeCacheLocator):
+    pass
+
+
+class _UserWideLocator(_AllKernelsStamp, caching.UserWideCacheLocator):
+    pass
+
+
+class _KernelCacheImpl(caching.CompileResultCacheImpl):
+    _locator_classes = [_UserProvidedLocator, _InTreeLocator, _UserWideLocator]
+
+
+class KernelCache(caching.FunctionCache):
+    """numba's function cache with the locators above."""
+
+    _impl_class = _KernelCacheImpl
+
+
+def kernel(func=None, *, parallel=False, fastmath=False):
+    """``numba.njit(cache=True, nogil=True, ...)`` whose cache is stamped by :data:`KERNEL_FILES`.
+
+    Use as ``@kernel`` or ``@kernel(parallel=True)``; the function must live in one of
+    :data:`KERNEL_FILES` (checked, so that no kernel escapes the stamp).
+    """
+    def wrap(f):
+        path = Path(f.__code__.co_filename).resolve()
+        if path not in KERNEL_FILES:
+            raise RuntimeError(f"kernel {f.__qualname__}: {path} is not one of the engine's KERNEL_FILES")
+        dispatcher = numba.njit(cache=True, nogil=True, parallel=parallel, fastmath=fastmath)(f)
+        dispatcher._cache = KernelCache(dispatcher.py_func)
+        return dispatcher
+
+    return wrap if func is None else wrap(func)

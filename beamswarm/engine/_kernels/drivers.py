@@ -1,0 +1,145 @@
+"""Entry points of the engine's kernels: initial states and the step loops of the two drivers.
+
+:func:`run_block` steps a batch of whole replicates in lockstep (one thread; the Python layer
+runs batches on a thread pool). :func:`run_chunked` steps one replicate whose agents span
+several chunks: every step runs the replicate-level first half, then each agent chunk's
+own-noise draws (from the chunk's SFC64 stream) and its pass, the chunks spread over threads
+by a numba ``prange`` over groups of consecutive chunks, then the second half. The step loop is
+compiled, so a step costs one parallel launch (a few microseconds with OpenMP) instead of
+several Python calls per chunk. Each chunk writes its sums to its own row of ``part`` and the
+second half combines them in chunk order: the numbers depend neither on the thread count nor
+on the groups, and both drivers agree bitwise (tests).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import prange
+
+from .._jit import kernel
+from .._normal import _FI, _KI, _WI, _fill
+from .._rng import CHUNK
+from .bulk import bulk_pass, init_rows
+from .replicate import begin_step, end_step, init_replicate, terminal, theta_shared
+
+
+@kernel
+def init_block(model, plan, init_mean, init_F, zi, batch):
+    """Initial states of a batch of replicates from the draws of all their agents, ``zi[r, k]``
+    for agent ``k`` (``x_o = init_mean + init_F z``)."""
+    own, x0, chunk_rows, coupling = model.own, model.x0, plan.chunk_rows, plan.coupling
+    x, y, st, part = batch.x, batch.y, batch.st, batch.part
+    no = own.shape[0]
+    ref0 = np.empty(no)
+    for j in range(no):
+        ref0[j] = x0[own[j]]
+    for r in range(x.shape[0]):
+        for c in range(chunk_rows.shape[0] - 1):
+            lo, hi = chunk_rows[c], chunk_rows[c + 1]
+            init_rows(zi[r, lo + 1:hi + 1], init_mean, init_F, ref0, coupling, x[r, lo:hi],
+                      y[r, lo:hi] if coupling else y[r], part[r, c])
+        init_replicate(model, coupling, init_mean, init_F, zi[r], st[r:r + 1], part[r:r + 1])
+
+
+@kernel
+def run_block(model, plan, batch, i0, i1, z, dW0):
+    """Steps ``i0 .. i1-1`` of a batch of replicates, in lockstep (and the terminal step if
+    ``i1 == plan.n_steps``).
+
+    Every step runs the replicate-level first half, the pass over the bulk chunk by chunk
+    (each chunk's sums in its own row of ``part``) and the second half. ``z[r, i - i0]`` holds
+    the own-noise draws of the N agents at step ``i`` (agent 0 first), ``dW0[r, i - i0]`` the
+    common-noise draw. ``status[r]`` is set to the index of the first state that overflowed
+    (and the replicate stops), -1 otherwise.
+    """
+    R = batch.st.shape[0]
+    chunk_rows = plan.chunk_rows
+    chunks = chunk_rows.shape[0] - 1
+    for step in range(i0, i1):
+        draw = step - i0
+        begin_step(model, plan, batch, step, dW0, draw, 0, R)
+        save = plan.save_slot[step] >= 0
+        for c in range(chunks):
+            bulk_pass(model, plan, batch, step, 0, R, c, z, draw, chunk_rows[c] + 1, True, save)
+        end_step(model, plan, batch, step, z, dW0, draw, 0, R)
+    if i1 == plan.n_steps:
+        theta_shared(model, batch, 0, R)
+        for c in range(chunks):
+            bulk_pass(model, plan, batch, 0, 0, R, c, z, 0, chunk_rows[c] + 1, False, True)
+        terminal(model, plan, batch)
+
+
+@kernel(parallel=True)
+def init_chunked(model, plan, init_mean, init_F, streams, bufs, zi0, batch):
+    """Initial states of one replicate: chunk ``c`` draws its agents' normals (``rank`` each)
+    from ``streams.states[c]`` into its group's row of ``bufs``; agent 0's, the first of
+    chunk 0, go to ``zi0``."""
+    own, x0, chunk_rows, coupling = model.own, model.x0, plan.chunk_rows, plan.coupling
+    groups, states = streams.groups, streams.states
+    x, y, part = batch.x, batch.y, batch.part
+    n_agents = int(plan.n_agents)
+    rank = init_F.shape[1]
+    no = own.shape[0]
+    ref0 = np.empty(no)
+    for j in range(no):
+        ref0[j] = x0[own[j]]
+    G = groups.shape[0] - 1
+    for g in prange(G):
+        buf = bufs[g]
+        for c in range(groups[g], groups[g + 1]):
+            lo = c * CHUNK
+            hi = min(n_agents, lo + CHUNK)
+            cnt = (hi - lo) * rank
+            zi = buf[:cnt].reshape((hi - lo, rank))
+            _fill(states[c], buf[:cnt], _KI, _WI, _FI)
+            skip = 0
+            if c == 0:
+                skip = 1
+                for l in range(rank):
+                    zi0[0, l] = zi[0, l]
+            rlo, rhi = chunk_rows[c], chunk_rows[c + 1]
+            init_rows(zi[skip:], init_mean, init_F, ref0, coupling, x[0, rlo:rhi], y[0, rlo:rhi], part[0, c])
+    init_replicate(model, coupling, init_mean, init_F, zi0, batch.st, part)
+
+
+@kernel(parallel=True)
+def _chunk_passes(model, plan, batch, streams, step, update, save):
+    """Every chunk's draws (if ``update``) and pass, the groups in parallel."""
+    groups, states, bufs, z0 = streams.groups, streams.states, streams.bufs, streams.z0
+    n_agents = int(plan.n_agents)
+    qo = model.qo
+    G = groups.shape[0] - 1
+    for g in prange(G):
+        buf = bufs[g]
+        z = buf.reshape((1, 1, CHUNK, qo))
+        for c in range(groups[g], groups[g + 1]):
+            lo = c * CHUNK
+            hi = min(n_agents, lo + CHUNK)
+            skip = 0
+            if update:
+                _fill(states[c], buf[:(hi - lo) * qo], _KI, _WI, _FI)
+            if c == 0:
+                skip = 1
+                if update:
+                    for l in range(qo):
+                        z0[0, 0, 0, l] = buf[l]
+            bulk_pass(model, plan, batch, step, 0, 1, c, z, 0, skip, update, save)
+
+
+@kernel
+def run_chunked(model, plan, batch, i0, i1, streams):
+    """Steps ``i0 .. i1-1`` of one replicate (and its terminal step if ``i1 == plan.n_steps``),
+    the chunks in parallel. Stops after a step that overflowed (``status[0] >= 0``)."""
+    status = batch.status
+    for step in range(i0, i1):
+        if model.q0 > 0:
+            _fill(streams.common, streams.dW0[0, 0], _KI, _WI, _FI)
+        begin_step(model, plan, batch, step, streams.dW0, 0, 0, 1)
+        _chunk_passes(model, plan, batch, streams, step, True, plan.save_slot[step] >= 0)
+        end_step(model, plan, batch, step, streams.z0, streams.dW0, 0, 0, 1)
+        if status[0] >= 0:
+            return
+    if i1 == plan.n_steps:
+        theta_shared(model, batch, 0, 1)
+        _chunk_passes(model, plan, batch, streams, 0, False, True)
+        terminal(model, plan, batch)
