@@ -252,36 +252,43 @@ def make_pass(NO, QO):
                 s[f_refy + a] = work[r, o_refy + a]
             for j in range(n_sums):
                 s[f_sum + j] = 0.0
-            for row in range(lo, hi):
-                zz = z_row + row - lo
+            # views from row 0, so that no index below needs a negative-index check
+            xr = x[r, lo:hi]
+            yr = y[r, lo:hi]  # no rows without coupling
+            zr = z[r, z_step, z_row:z_row + hi - lo]
+            for k in range(hi - lo):
                 for a in range(no):
                     w = 0.0
                     if qo > 0:
-                        w = s[f_do + a * qo] * z[r, z_step, zz, 0]
+                        w = s[f_do + a * qo] * zr[k, 0]
                         for j in range(1, qo):
-                            w += s[f_do + a * qo + j] * z[r, z_step, zz, j]
+                            w += s[f_do + a * qo + j] * zr[k, j]
                     v = s[f_c + a] + w
                     for b in range(no):
-                        v += s[f_phi + a * no + b] * x[r, row, b]
+                        v += s[f_phi + a * no + b] * xr[k, b]
                     s[f_xn + a] = v
                     if coupling:
                         v = s[f_cy + a] + w
                         for b in range(no):
-                            v += s[f_phiy + a * no + b] * y[r, row, b]
+                            v += s[f_phiy + a * no + b] * yr[k, b]
                         s[f_yn + a] = v
                 for a in range(no):
-                    x[r, row, a] = s[f_xn + a]
+                    xr[k, a] = s[f_xn + a]
                     ea = s[f_xn + a] - s[f_ref + a]
                     s[f_sum + o_s1 + a] += ea
-                    for b in range(no):
+                    for b in range(a, no):  # S2 is symmetric: its lower triangle is copied below
                         s[f_sum + o_s2 + a * no + b] += ea * (s[f_xn + b] - s[f_ref + b])
                 if coupling:
                     for a in range(no):
-                        y[r, row, a] = s[f_yn + a]
+                        yr[k, a] = s[f_yn + a]
                         ea = s[f_yn + a] - s[f_refy + a]
                         s[f_sum + o_t1 + a] += ea
-                        for b in range(no):
+                        for b in range(a, no):
                             s[f_sum + o_t2 + a * no + b] += ea * (s[f_yn + b] - s[f_refy + b])
+            for a in range(no):
+                for b in range(a):  # e_a e_b = e_b e_a exactly, so the copy is the sum of the lower products
+                    s[f_sum + o_s2 + a * no + b] = s[f_sum + o_s2 + b * no + a]
+                    s[f_sum + o_t2 + a * no + b] = s[f_sum + o_t2 + b * no + a]
             for j in range(n_sums):
                 part[r, chunk, j] = s[f_sum + j]
             # |x_a| <= |x_a - ref_a| + |ref_a| <= sqrt(S2_aa) + |ref_a|: the moments clear the
