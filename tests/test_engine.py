@@ -26,6 +26,18 @@ from conftest import SCENARIOS, paper_model
 
 ROOT = Path(__file__).resolve().parents[1]
 SEED = 20240611
+#: Relative rounding allowed between the engine and a direct computation of the same numbers in
+#: another order (moments about shifts, bulk sums through H): about 4500 ulp, far above the
+#: few-step, few-agent accumulation of the tests (K N n ops of one ulp each) and far below any
+#: error of the scheme.
+ROUNDING = 1e-12
+
+
+def assert_rounding(got, want, what):
+    """``|got - want| <= ROUNDING (|want| + max |want|)`` (atol + rtol |y|, atol on the array's scale)."""
+    want = np.asarray(want)
+    scale = float(np.max(np.abs(want))) if want.size else 0.0
+    np.testing.assert_allclose(got, want, rtol=ROUNDING, atol=ROUNDING * scale, err_msg=f"{what} (seed {SEED})")
 
 
 paper = paper_model
@@ -150,9 +162,9 @@ def test_reproduces_reference_loop_with_injected_noise(case):
              "final_states": "final", "final_twin_states": "final_twin"}
     for name, key in pairs.items():
         got, want = getattr(res, name), ref[key]
-        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.max(np.abs(want)), err_msg=name)
-    np.testing.assert_allclose(res.mean_T, ref["mean"][:, -1], rtol=1e-12)
-    np.testing.assert_allclose(res.chaos_T_replicates, ref["chaos"][:, -1], rtol=1e-12, atol=1e-12)
+        assert_rounding(got, want, name)
+    assert_rounding(res.mean_T, ref["mean"][:, -1], "mean_T")
+    assert_rounding(res.chaos_T_replicates, ref["chaos"][:, -1], "chaos_T_replicates")
     assert res.seed is None and res.normals == 0
     # a dict works as well as the dataclass
     again = simulate(model, policy, n_agents=N, replicates=R, steps=K, deviator=deviator, coupling=True,
@@ -181,11 +193,11 @@ def test_limit_paths_are_the_mean_field_recursion_with_the_common_noise():
         F = model.A + model.Gamma - model.B @ (Kg[i] + Lg[i])
         m = m + (m @ F.T - model.B @ kg[i]) * dt + noise["dW0"][:, i] @ model.D0.T
         want.append(m)
-    np.testing.assert_allclose(res.limit_paths, np.stack(want, axis=1), rtol=1e-12, atol=1e-12)
+    assert_rounding(res.limit_paths, np.stack(want, axis=1), "limit_paths")
     plain = paper()
     res = simulate(plain, "mfg", n_agents=N, replicates=2, steps=K, rng=SEED, coupling=True, save_every=1)
-    np.testing.assert_allclose(res.limit_paths, np.broadcast_to(limit_mean_path(plain, build_policy(plain, "mfg"), K),
-                                                                 res.limit_paths.shape), rtol=1e-12)
+    assert_rounding(res.limit_paths, np.broadcast_to(limit_mean_path(plain, build_policy(plain, "mfg"), K),
+                                                     res.limit_paths.shape), "limit_paths without common noise")
     assert simulate(plain, "mfg", n_agents=N, replicates=2, steps=K, rng=SEED).limit_paths is None
 
 
@@ -304,7 +316,7 @@ def test_kernel_exp_is_within_one_ulp_of_numpy():
     got = x.copy()
     fastexp.exp_nonpositive(got, got.size)
     want = np.exp(x)
-    assert np.max(np.abs(got - want) / np.spacing(want)) <= 2.0
+    assert np.max(np.abs(got - want) / np.spacing(want)) <= 2.0, f"seed {SEED}"
     tiny = np.array([-746.0, -1e5, -np.inf, np.nan])
     fastexp.exp_nonpositive(tiny, tiny.size)
     assert np.all(tiny <= 5e-324) and np.all(tiny >= 0.0)
@@ -314,10 +326,10 @@ def test_kernel_exp_is_within_one_ulp_of_numpy():
     for i in range(0, x.size, 997):
         one[0] = x[i]
         fastexp.exp_nonpositive(one, 1)
-        assert one[0] == got[i], x[i]
+        assert one[0] == got[i], f"{x[i]} (seed {SEED})"
     shifted = x.copy()
     fastexp.exp_nonpositive(shifted[3:], x.size - 3)
-    assert np.array_equal(shifted[3:], got[3:])
+    assert np.array_equal(shifted[3:], got[3:]), f"seed {SEED}"
 
 
 def test_overflow_flag_is_exact_at_the_threshold():
@@ -354,12 +366,12 @@ def test_zero_noise_mean_and_cost_converge_at_first_order():
         res = simulate(model, "mfg", n_agents=2, replicates=1, steps=K, save_every=K // 10, rng=SEED, coupling=True)
         errors.append(np.max(np.abs(res.mean_paths[0] - sol.eta(res.save_times))))
         cost_errors.append(abs(res.cost[0] - sol.J))
-        assert res.chaos_T < 1e-18  # identical agents: the twins are the agents
+        assert res.chaos_T < 1e-18, f"K={K} (seed {SEED})"  # identical agents: the twins are the agents
     ratios = np.array(errors[:-1]) / np.array(errors[1:])
     cost_ratios = np.array(cost_errors[:-1]) / np.array(cost_errors[1:])
-    assert np.all(np.abs(ratios - 2.0) < 0.05), ratios
-    assert abs(ratios[1] - 2.0) < abs(ratios[0] - 2.0), ratios
-    assert np.all(np.abs(cost_ratios - 2.0) < 0.1), cost_ratios
+    assert np.all(np.abs(ratios - 2.0) < 0.05), f"{ratios} (seed {SEED})"
+    assert abs(ratios[1] - 2.0) < abs(ratios[0] - 2.0), f"{ratios} (seed {SEED})"
+    assert np.all(np.abs(cost_ratios - 2.0) < 0.1), f"{cost_ratios} (seed {SEED})"
 
 
 @pytest.mark.parametrize("shared", [False, True], ids=["own-los", "shared-los"])
@@ -406,11 +418,11 @@ def test_empirical_mean_follows_the_averaged_increments(n_agents):
     Kg, Lg, kg = build_policy(model, "mfg-feedback").sample(np.arange(K) * dt)
     xbar = noise["x_init"].mean(axis=1)
     for i in range(K):
-        np.testing.assert_allclose(res.mean_paths[:, i], xbar, rtol=1e-10, atol=1e-10)
+        assert_rounding(res.mean_paths[:, i], xbar, f"mean at step {i}, N={n_agents}")
         F = np.eye(2) + dt * (model.A + model.Gamma - model.B @ Kg[i] - model.B @ Lg[i])
         xbar = (xbar @ F.T - dt * model.B @ kg[i] + noise["dW"][:, i].mean(axis=1) @ model.D.T
                 + noise["dW0"][:, i] @ model.D0.T)
-    np.testing.assert_allclose(res.mean_T, xbar, rtol=1e-10, atol=1e-10)
+    assert_rounding(res.mean_T, xbar, f"mean at T, N={n_agents}")
 
 
 # ----------------------------------------------------------------------------- shared LoS
@@ -419,8 +431,8 @@ def test_shared_los_is_one_process_per_replicate():
     N, R, K = 6, 3, 20
     res = simulate(model, "mfg", n_agents=N, replicates=R, steps=K, rng=SEED, return_final_states=True)
     los = res.final_states[..., 1]
-    assert np.all(los == los[:, :1]), "agents of one replicate see different LoS states"
-    assert np.unique(los[:, 0]).size == R, "replicates share a LoS path"
+    assert np.all(los == los[:, :1]), f"agents of one replicate see different LoS states (seed {SEED})"
+    assert np.unique(los[:, 0]).size == R, f"replicates share a LoS path (seed {SEED})"
     assert np.all(res.mean_T[:, 1] == los[:, 0])
     assert np.unique(res.final_states[..., 0]).size == N * R
     # one own normal per agent and step (pointing noise) plus one common normal: not 2N
@@ -490,7 +502,7 @@ def test_large_runs_keep_averages_only(monkeypatch):
     assert small.mean_paths is None and small.chaos_paths is None
     assert_bitwise(full, small, names=("cost", "cost_agent0", "mean_T", "twin_cost", "chaos_T_replicates"))
     for name in AVERAGES:
-        np.testing.assert_allclose(getattr(small, name), getattr(full, name), rtol=1e-12, err_msg=name)
+        assert_rounding(getattr(small, name), getattr(full, name), name)
 
 
 def test_rng_accepts_none_int_and_generator():
