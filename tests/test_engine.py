@@ -9,20 +9,35 @@ import runpy
 import sys
 from pathlib import Path
 
+import numba
 import numpy as np
 import pytest
 from scipy import stats
 
 from beamswarm.engine import CHUNK, SimulationNoise, concat_results, simulate
 from beamswarm.engine import _kernels as kn
+from beamswarm.engine import _jit, _normal
+from beamswarm.engine._kernels import bulk, drivers, fastexp, layout, replicate
 from beamswarm.errors import BeamswarmError, ModelError, SimulationError
 from beamswarm.meanfield._continuous import dense
-from beamswarm.model import LQModel
+from beamswarm.model import LQModel, load_scenario
 from beamswarm.policy import AffinePolicy, build_policy
-from conftest import paper_model
+from conftest import SCENARIOS, paper_model
 
 ROOT = Path(__file__).resolve().parents[1]
 SEED = 20240611
+#: Relative rounding allowed between the engine and a direct computation of the same numbers in
+#: another order (moments about shifts, bulk sums through H): about 4500 ulp, far above the
+#: few-step, few-agent accumulation of the tests (K N n ops of one ulp each) and far below any
+#: error of the scheme.
+ROUNDING = 1e-12
+
+
+def assert_rounding(got, want, what):
+    """``|got - want| <= ROUNDING (|want| + max |want|)`` (atol + rtol |y|, atol on the array's scale)."""
+    want = np.asarray(want)
+    scale = float(np.max(np.abs(want))) if want.size else 0.0
+    np.testing.assert_allclose(got, want, rtol=ROUNDING, atol=ROUNDING * scale, err_msg=f"{what} (seed {SEED})")
 
 
 paper = paper_model
@@ -147,9 +162,9 @@ def test_reproduces_reference_loop_with_injected_noise(case):
              "final_states": "final", "final_twin_states": "final_twin"}
     for name, key in pairs.items():
         got, want = getattr(res, name), ref[key]
-        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.max(np.abs(want)), err_msg=name)
-    np.testing.assert_allclose(res.mean_T, ref["mean"][:, -1], rtol=1e-12)
-    np.testing.assert_allclose(res.chaos_T_replicates, ref["chaos"][:, -1], rtol=1e-12, atol=1e-12)
+        assert_rounding(got, want, name)
+    assert_rounding(res.mean_T, ref["mean"][:, -1], "mean_T")
+    assert_rounding(res.chaos_T_replicates, ref["chaos"][:, -1], "chaos_T_replicates")
     assert res.seed is None and res.normals == 0
     # a dict works as well as the dataclass
     again = simulate(model, policy, n_agents=N, replicates=R, steps=K, deviator=deviator, coupling=True,
@@ -178,38 +193,118 @@ def test_limit_paths_are_the_mean_field_recursion_with_the_common_noise():
         F = model.A + model.Gamma - model.B @ (Kg[i] + Lg[i])
         m = m + (m @ F.T - model.B @ kg[i]) * dt + noise["dW0"][:, i] @ model.D0.T
         want.append(m)
-    np.testing.assert_allclose(res.limit_paths, np.stack(want, axis=1), rtol=1e-12, atol=1e-12)
+    assert_rounding(res.limit_paths, np.stack(want, axis=1), "limit_paths")
     plain = paper()
     res = simulate(plain, "mfg", n_agents=N, replicates=2, steps=K, rng=SEED, coupling=True, save_every=1)
-    np.testing.assert_allclose(res.limit_paths, np.broadcast_to(limit_mean_path(plain, build_policy(plain, "mfg"), K),
-                                                                 res.limit_paths.shape), rtol=1e-12)
+    assert_rounding(res.limit_paths, np.broadcast_to(limit_mean_path(plain, build_policy(plain, "mfg"), K),
+                                                     res.limit_paths.shape), "limit_paths without common noise")
     assert simulate(plain, "mfg", n_agents=N, replicates=2, steps=K, rng=SEED).limit_paths is None
 
 
-def test_unrolled_kernels_match_generic_kernel_bitwise():
+def scalar_common_noise_model():
+    """The scalar scenario's model with a common noise added (n = m = p = 1: the narrowest
+    scratch rows of the engine)."""
+    return LQModel(A=[[0.5]], B=[[1.0]], Gamma=[[0.3]], D=[[0.4]], D0=[[0.3]], Q=[[1.0]], Qbar=[[0.5]], Q_T=[[1.0]],
+                   Qbar_T=[[0.5]], R=[[1.0]], S=[[1.0]], S_T=[[1.0]], x0=[1.0], Sigma0=[[0.25]], T=1.0, C=[[1.0]],
+                   divergence=1.0, name="scalar-common")
+
+
+@pytest.mark.parametrize("name", [path.stem for path in SCENARIOS] + ["scalar-common-noise"])
+def test_chaos_is_the_distance_of_the_final_states(name):
+    """Regression (scratch rows too short for the bulk's totals in scalar models): the engine's
+    E|x_T - y_T|^2 per replicate equals the mean over the agents of the returned final states'
+    squared distance to their twins, to rounding (one sum of N terms: N ulp of the largest
+    term), and is never negative; for every shipped scenario and a scalar model with common noise."""
+    model = scalar_common_noise_model() if name == "scalar-common-noise" else load_scenario(
+        ROOT / "scenarios" / f"{name}.toml").model
+    for n_agents in (2, 5):
+        res = simulate(model, "mfg", n_agents=n_agents, replicates=20, steps=20, rng=SEED, coupling=True,
+                       return_final_states=True)
+        terms = np.sum((res.final_states - res.final_twin_states) ** 2, axis=-1)
+        direct = terms.mean(axis=1)
+        tol = 4 * n_agents * np.finfo(float).eps * terms.max(axis=1)
+        context = f"{name}, N={n_agents} (seed {SEED})"
+        assert np.all(np.abs(res.chaos_T_replicates - direct) <= tol), (
+            f"{context}: engine {res.chaos_T_replicates[:4]} vs direct {direct[:4]}")
+        assert np.all(res.chaos_T_replicates >= 0.0), context
+        assert np.all(res.chaos_paths >= 0.0), context
+
+
+def test_kernel_cache_is_stamped_by_every_kernel_file(tmp_path):
+    """numba's cache checks only a function's own file; the engine's kernels are stamped with the
+    contents of every kernel file, so an edit anywhere (a comment too) invalidates all of them."""
+    copies = []
+    for path in _jit.KERNEL_FILES:
+        copy = tmp_path / path.parent.name / path.name
+        copy.parent.mkdir(exist_ok=True)
+        copy.write_bytes(path.read_bytes())
+        copies.append(copy)
+    assert _jit.source_stamp(copies) == _jit.source_stamp()
+    for copy in copies:
+        text = copy.read_bytes()
+        copy.write_bytes(text + b"# an edit\n")
+        assert _jit.source_stamp(copies) != _jit.source_stamp(), copy.name
+        copy.write_bytes(text)
+        assert _jit.source_stamp(copies) == _jit.source_stamp(), copy.name
+    # every kernel file of the engine is covered, and every compiled kernel uses the stamped cache
+    engine = Path(_jit.__file__).parent
+    with_kernels = {Path(m.__file__) for m in (bulk, fastexp, layout, replicate, drivers, _normal)}
+    assert with_kernels <= set(_jit.KERNEL_FILES)
+    assert set(engine.glob("_kernels/*.py")) <= set(_jit.KERNEL_FILES)
+    dispatchers = [obj for m in (bulk, fastexp, layout, replicate, drivers, _normal) for obj in vars(m).values()
+                   if isinstance(obj, numba.core.registry.CPUDispatcher) and obj.py_func.__module__ == m.__name__]
+    assert len(dispatchers) > 20
+    for d in dispatchers:
+        if d.targetoptions.get("inline") == "always":  # compiled into its callers, no cache of its own
+            continue
+        assert isinstance(d._cache, _jit.KernelCache), d.py_func.__qualname__
+        assert d._cache._impl.locator.get_source_stamp() == _jit.source_stamp()
+    for d in (kn.run_block, kn.run_chunked, kn.init_chunked):
+        assert isinstance(d._cache, _jit.KernelCache)
+    with pytest.raises(RuntimeError, match="KERNEL_FILES"):
+        _jit.kernel(lambda: None)
+
+
+def pass_case(g, no, qo, rows, coupling, n=3, p=2, steps=4):
+    """Kernel tuples for a bulk pass over the rows ``1 .. rows-1`` (chunk 1) of one replicate."""
+    mats = np.zeros((kn.N_MATS, n, n))
+    mats[kn.MAT_DO, :no, :qo] = g.random((no, qo))
+    mats[kn.MAT_C, :p, :n] = g.random((p, n))
+    model = kn.Model(mats=mats, own=np.arange(no), shr=np.arange(no, n), x0=np.zeros(n), n=n, m=1, p=p, q0=0, qo=qo,
+                     pw=2.0, width=kn.scratch_width(n, 1, p))
+    plan = kn.Plan(dt=0.1, n_agents=float(rows + 1), n_steps=steps, coupling=coupling,
+                   gains=np.zeros((steps, 2, 1, 2 * n + 1)), Phi=g.random((steps, no, no)),
+                   Phiy=g.random((steps, no, no)), H=np.zeros((steps + 1, 2, no, no)),
+                   save_slot=np.full(steps + 1, -1), chunk_rows=np.array([0, 1, rows]))
+    batch = kn.new_batch(1, rows, no, True, 2, n, 1, p, np.zeros((1, 1, 2 * n + 3)), np.zeros((1, kn.N_SCALARS)),
+                         np.full(1, -1))
+    batch.x[...] = g.random(batch.x.shape)
+    batch.y[...] = g.random(batch.y.shape)
+    batch.work[...] = g.random(batch.work.shape)
+    return model, plan, batch
+
+
+def copy_batch(batch):
+    return kn.Batch(*(a.copy() for a in batch))
+
+
+def test_specialised_passes_match_the_generic_pass_bitwise():
+    """make_pass compiled for fixed sizes (every case of SPECIALISED, which bulk_pass picks) does
+    the generic pass's arithmetic: states, moments, power and chaos equal bit for bit."""
     g = np.random.default_rng(SEED)
-    n, p, rows, K = 3, 2, 37, 4
-    for no, qo in ((2, 0), (2, 1), (2, 2), (1, 0), (1, 1)):
-        own = np.arange(no)
-        x, y = g.random((1, rows, no)), g.random((1, rows, no))
-        z = g.standard_normal((1, 1, rows + 1, qo))
-        mats = np.zeros((kn.N_MATS, 3, 3))
-        mats[kn.MAT_DO, :no, :qo] = g.random((no, qo))
-        mats[kn.MAT_C, :p, :n] = g.random((p, n))
-        dims = np.array([n, 1, p, 0, qo])
-        Phi, Phiy = g.random((K, no, no)), g.random((K, no, no))
-        work = g.random((1, kn.work_width(n, no, p)))
+    rows = 37
+    for no, qo in bulk.SPECIALISED:
         for coupling in (False, True):
+            model, plan, batch = pass_case(g, no, qo, rows, coupling)
+            z = g.standard_normal((1, 1, rows + 1, qo))
             for update, save in ((True, False), (True, True), (False, True)):
-                x1, y1, x2, y2 = x.copy(), y.copy(), x.copy(), y.copy()
-                p1, p2 = np.zeros((1, 2, kn.part_width(no))), np.zeros((1, 2, kn.part_width(no)))
-                status = np.full(1, -1)
-                kn.pass_generic(x1, y1, 0, 1, 1, rows, z, 0, 1, own, mats, qo, p, Phi, Phiy, 2, work, 2.0, coupling,
-                                update, save, p1, 1, status)
-                kn.chunk_pass(x2, y2, 1, rows, z, 1, own, mats, dims, Phi, Phiy, 2, work, 2.0, coupling, update, save,
-                              p2, 1, status)
-                assert np.array_equal(x1, x2) and np.array_equal(y1, y2) and np.array_equal(p1, p2), (no, qo)
-                assert np.any(p1 != 0.0)
+                generic, special = copy_batch(batch), copy_batch(batch)
+                bulk.pass_generic(model, plan, generic, 2, 0, 1, 1, z, 0, 1, update, save)
+                bulk.bulk_pass(model, plan, special, 2, 0, 1, 1, z, 0, 1, update, save)
+                case = f"no={no}, qo={qo}, coupling={coupling}, update={update}, save={save} (seed {SEED})"
+                for name in ("x", "y", "part"):
+                    assert np.array_equal(getattr(generic, name), getattr(special, name)), f"{name}: {case}"
+                assert np.any(generic.part != 0.0), case
 
 
 def test_kernel_exp_is_within_one_ulp_of_numpy():
@@ -219,46 +314,42 @@ def test_kernel_exp_is_within_one_ulp_of_numpy():
     g = np.random.default_rng(SEED)
     x = np.concatenate([-700.0 * g.random(200_000), -g.random(50_000), [0.0, -0.0, -1e-300, -700.0]])
     got = x.copy()
-    kn.exp_nonpositive(got, got.size)
+    fastexp.exp_nonpositive(got, got.size)
     want = np.exp(x)
-    assert np.max(np.abs(got - want) / np.spacing(want)) <= 2.0
+    assert np.max(np.abs(got - want) / np.spacing(want)) <= 2.0, f"seed {SEED}"
     tiny = np.array([-746.0, -1e5, -np.inf, np.nan])
-    kn.exp_nonpositive(tiny, tiny.size)
+    fastexp.exp_nonpositive(tiny, tiny.size)
     assert np.all(tiny <= 5e-324) and np.all(tiny >= 0.0)
     # an argument's value does not depend on its position (vector body or scalar remainder),
     # which keeps the power sums independent of how replicates share a buffer
     one = np.empty(1)
     for i in range(0, x.size, 997):
         one[0] = x[i]
-        kn.exp_nonpositive(one, 1)
-        assert one[0] == got[i], x[i]
+        fastexp.exp_nonpositive(one, 1)
+        assert one[0] == got[i], f"{x[i]} (seed {SEED})"
     shifted = x.copy()
-    kn.exp_nonpositive(shifted[3:], x.size - 3)
-    assert np.array_equal(shifted[3:], got[3:])
+    fastexp.exp_nonpositive(shifted[3:], x.size - 3)
+    assert np.array_equal(shifted[3:], got[3:]), f"seed {SEED}"
 
 
 def test_overflow_flag_is_exact_at_the_threshold():
     """The pass clears a chunk from its moments and otherwise looks at every state: one state
-    just past the threshold (or NaN) is flagged, one just below is not."""
+    just past the threshold (or NaN) is flagged, one just below is not, by the generic and by
+    the specialised pass."""
+    g = np.random.default_rng(SEED)
     no, rows = 2, 50
-    own = np.arange(no)
-    mats = np.zeros((kn.N_MATS, 2, 2))
-    work = np.zeros((1, kn.work_width(no, no, 1)))
-    Phi = np.eye(no)[None]
+    model, plan, batch = pass_case(g, no, 0, rows, False, n=2, p=1)
+    plan = plan._replace(Phi=np.tile(np.eye(no), (4, 1, 1)), chunk_rows=np.array([0, 0, rows]))
+    batch.work[...] = 0.0
+    z = np.zeros((1, 1, rows, 0))
+    flag = kn.part_width(no) - 1
     for value, flagged in ((kn.OVERFLOW, False), (np.nextafter(kn.OVERFLOW, np.inf), True), (np.nan, True),
                            (-0.9 * kn.OVERFLOW, False)):
-        x = np.ones((1, rows, no))
-        x[0, 17, 1] = value
-        part = np.zeros((1, 1, kn.part_width(no)))
-        kn.pass_generic(x, x[:, :0], 0, 1, 0, rows, np.zeros((1, 1, rows, 0)), 0, 0, own, mats, 0, 1, Phi, Phi, 0,
-                        work, 1.0, False, True, False, part, 0, np.full(1, -1))
-        assert part[0, 0, -1] == (1.0 if flagged else 0.0), value
-        # the unrolled pass (its test inline) gives the same verdict
-        x2 = np.ones((1, rows, no))
-        x2[0, 17, 1] = value
-        kn.chunk_pass(x2, x2[:, :0], 0, rows, np.zeros((1, 1, rows, 0)), 0, own, mats, np.array([no, 1, 1, 0, 0]),
-                      Phi, Phi, 0, work, 1.0, False, True, False, part, 0, np.full(1, -1))
-        assert part[0, 0, -1] == (1.0 if flagged else 0.0), value
+        for run in (bulk.pass_generic, bulk.bulk_pass):
+            batch.x[...] = 1.0
+            batch.x[0, 17, 1] = value
+            run(model, plan, batch, 0, 0, 1, 1, z, 0, 0, True, False)
+            assert batch.part[0, 1, flag] == (1.0 if flagged else 0.0), (value, run)
 
 
 # ----------------------------------------------------------------------------- convergence
@@ -275,12 +366,12 @@ def test_zero_noise_mean_and_cost_converge_at_first_order():
         res = simulate(model, "mfg", n_agents=2, replicates=1, steps=K, save_every=K // 10, rng=SEED, coupling=True)
         errors.append(np.max(np.abs(res.mean_paths[0] - sol.eta(res.save_times))))
         cost_errors.append(abs(res.cost[0] - sol.J))
-        assert res.chaos_T < 1e-18  # identical agents: the twins are the agents
+        assert res.chaos_T < 1e-18, f"K={K} (seed {SEED})"  # identical agents: the twins are the agents
     ratios = np.array(errors[:-1]) / np.array(errors[1:])
     cost_ratios = np.array(cost_errors[:-1]) / np.array(cost_errors[1:])
-    assert np.all(np.abs(ratios - 2.0) < 0.05), ratios
-    assert abs(ratios[1] - 2.0) < abs(ratios[0] - 2.0), ratios
-    assert np.all(np.abs(cost_ratios - 2.0) < 0.1), cost_ratios
+    assert np.all(np.abs(ratios - 2.0) < 0.05), f"{ratios} (seed {SEED})"
+    assert abs(ratios[1] - 2.0) < abs(ratios[0] - 2.0), f"{ratios} (seed {SEED})"
+    assert np.all(np.abs(cost_ratios - 2.0) < 0.1), f"{cost_ratios} (seed {SEED})"
 
 
 @pytest.mark.parametrize("shared", [False, True], ids=["own-los", "shared-los"])
@@ -327,11 +418,11 @@ def test_empirical_mean_follows_the_averaged_increments(n_agents):
     Kg, Lg, kg = build_policy(model, "mfg-feedback").sample(np.arange(K) * dt)
     xbar = noise["x_init"].mean(axis=1)
     for i in range(K):
-        np.testing.assert_allclose(res.mean_paths[:, i], xbar, rtol=1e-10, atol=1e-10)
+        assert_rounding(res.mean_paths[:, i], xbar, f"mean at step {i}, N={n_agents}")
         F = np.eye(2) + dt * (model.A + model.Gamma - model.B @ Kg[i] - model.B @ Lg[i])
         xbar = (xbar @ F.T - dt * model.B @ kg[i] + noise["dW"][:, i].mean(axis=1) @ model.D.T
                 + noise["dW0"][:, i] @ model.D0.T)
-    np.testing.assert_allclose(res.mean_T, xbar, rtol=1e-10, atol=1e-10)
+    assert_rounding(res.mean_T, xbar, f"mean at T, N={n_agents}")
 
 
 # ----------------------------------------------------------------------------- shared LoS
@@ -340,8 +431,8 @@ def test_shared_los_is_one_process_per_replicate():
     N, R, K = 6, 3, 20
     res = simulate(model, "mfg", n_agents=N, replicates=R, steps=K, rng=SEED, return_final_states=True)
     los = res.final_states[..., 1]
-    assert np.all(los == los[:, :1]), "agents of one replicate see different LoS states"
-    assert np.unique(los[:, 0]).size == R, "replicates share a LoS path"
+    assert np.all(los == los[:, :1]), f"agents of one replicate see different LoS states (seed {SEED})"
+    assert np.unique(los[:, 0]).size == R, f"replicates share a LoS path (seed {SEED})"
     assert np.all(res.mean_T[:, 1] == los[:, 0])
     assert np.unique(res.final_states[..., 0]).size == N * R
     # one own normal per agent and step (pointing noise) plus one common normal: not 2N
@@ -411,7 +502,7 @@ def test_large_runs_keep_averages_only(monkeypatch):
     assert small.mean_paths is None and small.chaos_paths is None
     assert_bitwise(full, small, names=("cost", "cost_agent0", "mean_T", "twin_cost", "chaos_T_replicates"))
     for name in AVERAGES:
-        np.testing.assert_allclose(getattr(small, name), getattr(full, name), rtol=1e-12, err_msg=name)
+        assert_rounding(getattr(small, name), getattr(full, name), name)
 
 
 def test_rng_accepts_none_int_and_generator():
@@ -501,9 +592,7 @@ def test_policy_name_and_default_steps():
 def test_cli_simulate_json(capsys):
     from beamswarm.cli import main
 
-    path = ROOT / "scenarios" / "paper.toml"
-    if not path.exists():
-        pytest.skip("scenarios/paper.toml is not there")
+    path = ROOT / "scenarios" / "paper.toml"  # shipped with the repository, beside tests/
     rc = main(["simulate", str(path), "--agents", "20", "--replicates", "3", "--steps", "20", "--seed", "4",
                "--threads", "2", "--coupling", "--json"])
     assert rc == 0
