@@ -602,9 +602,10 @@ def test_cli_simulate_json(capsys):
         assert key in out, key
     assert out["n_agents"] == 20 and out["seed"] == 4 and len(out["mean_T"]) == 2
     assert main(["simulate", str(path), "--agents", "20", "--replicates", "2", "--steps", "5"]) == 0
-    assert "mean field value" in capsys.readouterr().out
-    assert main(["simulate", str(path), "--agents", "1", "--replicates", "2"]) == 2
-    assert "n_agents" in capsys.readouterr().err
+    assert "mean field limit" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as exc:
+        main(["simulate", str(path), "--agents", "1", "--replicates", "2"])
+    assert exc.value.code == 2 and "--agents" in capsys.readouterr().err
 
 
 def test_bench_smoke(capsys):
