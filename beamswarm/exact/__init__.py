@@ -6,6 +6,8 @@
 - :func:`best_response`, :func:`exploitability`: agent 0's exact best response to a
   population policy and the epsilon-Nash gap ``eps_N``.
 - :func:`gaussian_attenuation`: ``E exp(-a|theta|^2)`` for a Gaussian ``theta``.
+- :func:`graph_exact_cost`, :func:`graph_exploitability`: the same on an interaction graph
+  (per-agent costs, best responses; docs/networks.md).
 - :func:`social_optimum`, :func:`price_of_anarchy`: the cooperative optimum at finite N
   and ``PoA_N = J^N(policy) / J^N_soc``.
 
@@ -15,9 +17,12 @@ Derivations: docs/finite_n.md.
 from .best_response import BestResponse, best_response, exploitability
 from .moments import METHODS, ExactCost, exact_cost, gaussian_attenuation
 from .social import SocialOptimum, price_of_anarchy, social_optimum
+from .graph import GraphBestResponse, GraphExactCost, GraphExploitability, graph_best_response, graph_exact_cost, graph_exploitability  # noqa: E501
 
 __all__ = [
     "METHODS", "ExactCost", "exact_cost", "gaussian_attenuation",
     "BestResponse", "best_response", "exploitability",
     "SocialOptimum", "social_optimum", "price_of_anarchy",
+    "GraphExactCost", "graph_exact_cost", "GraphBestResponse", "graph_best_response", "GraphExploitability",
+    "graph_exploitability",
 ]
