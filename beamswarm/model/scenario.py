@@ -22,6 +22,10 @@ Layout (``?`` marks an optional key; ``D|rho`` means exactly one of the two)::
     [initial]                     # x0; Sigma0? (default zero: deterministic start)
     [solver]                      # ? steps? (int)
     [run]                         # ? agents?, replicates?, steps? (positive int), seed? (int >= 0)
+    [network]                     # ? kind (complete | ring | random-regular | erdos-renyi |
+                                  # geometric | file); degree?, p?, mean_degree?, log_degree?,
+                                  # radius?, file? (relative to the scenario), directed?,
+                                  # seed? (the graph's own, default 0), isolated? ("error" | "self")
 
 A number may stand for a 1 x 1 matrix (``R = 130`` is ``R = [[130]]``), and a flat list for
 a column where one is expected (``B``, ``D``) or a row for ``C``. ``rho = 1/2 D D'`` is the
@@ -73,6 +77,8 @@ class Scenario:
         ``seed``); only the keys the file sets.
     text : str or None
         The file's text as read (a sweep keeps a copy of it).
+    network : beamswarm.network.NetworkSpec or None
+        The ``[network]`` table: the interaction graph family (None: the complete graph).
     """
 
     name: str
@@ -82,11 +88,13 @@ class Scenario:
     solver: dict = field(default_factory=dict)
     run: dict = field(default_factory=dict)
     text: str | None = field(default=None, repr=False)
+    network: object = None
 
     def __repr__(self) -> str:
+        net = "" if self.network is None else f", network={self.network.label!r}"
         return (f"Scenario(name={self.name!r}, path={str(self.path) if self.path else None!r}, "
                 f"n={self.model.n}, m={self.model.m}, T={self.model.T:g}, "
-                f"solver={self.solver}, run={self.run})")
+                f"solver={self.solver}, run={self.run}{net})")
 
     __hash__ = object.__hash__
 
@@ -176,7 +184,7 @@ def _is_numeric(value: Any) -> bool:
 
 # ---------------------------------------------------------------- loading
 _TOP = ("name", "T", "cost", "initial")
-_TOP_OPTIONAL = ("description", "optical", "model", "solver", "run")
+_TOP_OPTIONAL = ("description", "optical", "model", "solver", "run", "network")
 _COST = ("Q", "Qbar", "Q_T", "Qbar_T", "R")
 _COST_OPTIONAL = ("S", "S_T", "tracking_weight", "tracking_weight_T")
 _RUN = ("agents", "replicates", "steps", "seed")
@@ -251,7 +259,41 @@ def load_scenario(path: str | Path) -> Scenario:
         table = top.table("run")
         table.check_keys((), _RUN)
         run = {key: table.integer(key, 0 if key == "seed" else 1) for key in _RUN if key in table.data}
-    return Scenario(name=name, description=description, path=path, model=model, solver=solver, run=run, text=text)
+    network = _network(top.table("network"), path) if "network" in data else None
+    return Scenario(name=name, description=description, path=path, model=model, solver=solver, run=run, text=text,
+                    network=network)
+
+
+_NETWORK = ("kind",)
+_NETWORK_OPTIONAL = ("degree", "p", "mean_degree", "log_degree", "radius", "file", "directed", "seed", "isolated")
+
+
+def _network(table: _Table, path: Path):
+    """The ``[network]`` table as a :class:`beamswarm.network.NetworkSpec` (a file path is taken
+    relative to the scenario)."""
+    from ..network import NetworkSpec
+
+    table.check_keys(_NETWORK, _NETWORK_OPTIONAL)
+    kw = {"kind": table.string("kind")}
+    for key in ("degree",):
+        if key in table.data:
+            kw[key] = table.integer(key, 1)
+    for key in ("p", "mean_degree", "log_degree", "radius"):
+        if key in table.data:
+            kw[key] = table.number(key)
+    if "seed" in table.data:
+        kw["seed"] = table.integer("seed", 0)
+    if "isolated" in table.data:
+        kw["isolated"] = table.string("isolated")
+    if "directed" in table.data:
+        kw["directed"] = table.boolean("directed")
+    if "file" in table.data:
+        f = Path(table.string("file"))
+        kw["file"] = f if f.is_absolute() else path.parent / f
+    try:
+        return NetworkSpec(**kw)
+    except ModelError as exc:
+        raise ScenarioError(f"{table.file}: [network]: {exc}") from None
 
 
 #: Largest scenario file read (a scenario is a few kilobytes of TOML).
