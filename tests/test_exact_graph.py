@@ -200,3 +200,12 @@ def test_exploitability_max_and_mean_over_agents():
     assert ring.agents.tolist() == [0]   # vertex-transitive: agent 0 stands for all
     one = graph_best_response(model, "mfg", network=GRAPHS[0], n_agents=15, agent=9, steps=30)
     assert rel(one.epsilon, ring.max) < 1e-9
+
+
+def test_results_have_one_long_table():
+    model = paper_model()
+    g = graph_exact_cost(model, "mfg", network=GRAPHS[1], n_agents=15, steps=10)
+    df = g.to_pandas()
+    per_agent = df[df.quantity == "J_agent"]
+    assert len(per_agent) == 15 and np.allclose(per_agent.value.to_numpy(), g.J_agents)
+    assert df.attrs["network"] == "erdos-renyi(p=0.2)" and "J_population" in repr(g)

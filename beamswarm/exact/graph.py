@@ -216,6 +216,12 @@ class GraphExactCost:
     nfev: int = 0
     state_names: tuple = ()
 
+    def __repr__(self) -> str:
+        return (f"GraphExactCost(J_population={self.J_population:.10g}, J_min={self.J_min:.10g}, "
+                f"J_max={self.J_max:.10g}, n_agents={self.n_agents}, network={self.network.get('label')!r}, "
+                f"method={self.method!r}, solver={self.solver!r}, steps={self.steps}, policy={self.policy!r}, "
+                f"deviator={self.deviator!r}, n_modes={self.n_modes})")
+
     def to_pandas(self):
         """Long table: scalars ``J_population``, ``J_max``, ``J_min``, ``theta_msq_T``,
         ``attenuation_T``; per agent ``J_agent``, ``theta_msq_T_agent``, ``attenuation_T_agent``
