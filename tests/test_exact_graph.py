@@ -209,3 +209,58 @@ def test_results_have_one_long_table():
     per_agent = df[df.quantity == "J_agent"]
     assert len(per_agent) == 15 and np.allclose(per_agent.value.to_numpy(), g.J_agents)
     assert df.attrs["network"] == "erdos-renyi(p=0.2)" and "J_population" in repr(g)
+
+
+# ------------------------------------------------------------------ Monte Carlo on a graph
+def monte_carlo_on_graph(model, W, policy, *, steps, replicates, seed):
+    """Plain numpy Euler-Maruyama of the N-agent system on a graph (a test oracle, vectorised over
+    replicates): per-replicate per-agent costs (R, N) and empirical mean at T (R, n)."""
+    pop = resolve_policy(model, policy)
+    rng = np.random.default_rng(seed)
+    N, n, dt = W.shape[0], model.n, model.T / steps
+    Kp, Lp, kp = pop.sample(np.arange(steps) * dt)
+    Ls = np.linalg.cholesky(model.Sigma0 + 1e-300 * np.eye(n)) if np.any(model.Sigma0) else np.zeros((n, n))
+    x = model.x0 + rng.standard_normal((replicates, N, n)) @ Ls.T
+    J = np.zeros((replicates, N))
+
+    def stage(x, xb, Q, Qbar, S):
+        e = x - xb @ S.T
+        return np.einsum("rki,ij,rkj->rk", x, Q, x) + np.einsum("rki,ij,rkj->rk", e, Qbar, e)
+
+    for i in range(steps):
+        xb = np.einsum("kj,rja->rka", W, x)
+        u = -(x @ Kp[i].T) - xb @ Lp[i].T - kp[i]
+        J += 0.5 * dt * (stage(x, xb, model.Q, model.Qbar, model.S) + np.einsum("rka,ab,rkb->rk", u, model.R, u))
+        dW = rng.standard_normal((replicates, N, model.q)) * np.sqrt(dt)
+        dW0 = rng.standard_normal((replicates, 1, model.q0)) * np.sqrt(dt)
+        x = x + dt * (x @ model.A.T + u @ model.B.T + xb @ model.Gamma.T) + dW @ model.D.T + dW0 @ model.D0.T
+    xb = np.einsum("kj,rja->rka", W, x)
+    J += 0.5 * stage(x, xb, model.Q_T, model.Qbar_T, model.S_T)
+    return J, x.mean(axis=1)
+
+
+ALPHA = 0.01
+
+
+@pytest.mark.parametrize("spec, N, seed", [(NetworkSpec(kind="ring", degree=2), 20, 11),
+                                           (NetworkSpec(kind="erdos-renyi", p=0.2, seed=3), 50, 12),
+                                           (NetworkSpec(kind="geometric", radius=0.3, seed=2, isolated="self"), 30, 13)],
+                         ids=["ring", "erdos-renyi", "geometric"])
+def test_monte_carlo_matches_exact_per_agent(spec, N, seed):
+    """Per-agent costs, their average and the empirical mean at T in one Bonferroni joint test at
+    family level ALPHA (a consistency check: at R = 1500 its power against another graph's costs is
+    small, the graph's effect on J being ~1% of the cost's spread)."""
+    from scipy import stats
+
+    model = common_noise_model()
+    net = spec.build(N)
+    steps, R = 20, 1500
+    ex = graph_exact_cost(model, "mfg-feedback", network=net, steps=steps)
+    J, mean_T = monte_carlo_on_graph(model, net.dense_weights(), "mfg-feedback", steps=steps, replicates=R, seed=seed)
+    z = np.concatenate([(J.mean(0) - ex.J_agents) / (J.std(0, ddof=1) / np.sqrt(R)),
+                        (mean_T.mean(0) - ex.mean[-1]) / (mean_T.std(0, ddof=1) / np.sqrt(R)),
+                        [(J.mean() - ex.J_population) / (J.mean(1).std(ddof=1) / np.sqrt(R))]])
+    p = 2 * stats.norm.sf(np.abs(z))
+    level = ALPHA / p.size
+    assert p.min() >= level, (f"{net.label} N={N}, seed {seed}: smallest p = {p.min():.3g} < {level:.3g} "
+                              f"(|z| max {np.abs(z).max():.2f}, {p.size} checks)")
