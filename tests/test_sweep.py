@@ -142,3 +142,38 @@ def test_paper_sweep_resolves_the_gap(root, tmp_path, scenario):
     assert np.all(half < 0.2 * table["gap_exact"].abs()), table[["N", "gap_mean", "gap_stderr", "gap_exact"]]
     ok, z_crit, z = joint_gap_test(table, alpha=0.05)
     assert ok, f"seed 1: z = {np.round(z, 2)}, bound {z_crit:.3f}"
+
+
+def test_default_batch_keeps_the_paths(root):
+    """The README-sized command ``--agents 5,20,100 --replicates 1000 --steps 2000`` on the paper model
+    (n = 2) used to be refused: its default plan now splits into 4 batches of 250, each within the
+    engine's path budget; one batch at N = 5 runs and keeps its paths. A sweep that fits in one
+    batch keeps batch_size = replicates (its numbers unchanged)."""
+    from beamswarm.policy import resolve_policy
+    from beamswarm.sweep import PATH_BUDGET, SweepPlan
+    from beamswarm.sweep.core import run_batch
+
+    model = scenario_model("paper")
+    plan = SweepPlan.make(agents="5,20,100", replicates=1000, steps=2000, seed=9, policy="mfg", n_states=model.n)
+    assert (plan.batch_size, plan.batches) == (250, 4)
+    assert plan.batch_size * 2001 * (2 * model.n + 3) <= PATH_BUDGET
+    data = run_batch(model, resolve_policy(model, "mfg"), plan, 5, 0)
+    assert data["cost"].shape == (250,) and np.all(np.isfinite(data["control_variate"]))
+    assert SweepPlan.make(agents=[2], replicates=1000, steps=100, seed=1, policy="mfg", n_states=2).batch_size == 1000
+    # an explicit batch size that cannot keep its paths is refused before anything runs
+    with pytest.raises(SweepError, match="at most 299"):
+        SweepPlan.make(agents=[5], replicates=1000, steps=2000, seed=9, policy="mfg", n_states=2, batch_size=300)
+
+
+def test_path_budget_is_the_engines_rule():
+    """The engine keeps the paths of exactly the batches within PATH_BUDGET (scalar model, n = 1,
+    2001 grid points x 5 values: 419 replicates keep them, 420 do not)."""
+    from beamswarm.sweep import PATH_BUDGET
+
+    model = scenario_model("scalar")
+    cap = PATH_BUDGET // (2001 * (2 * model.n + 3))
+    assert cap == 419
+    pol = build_policy(model, "mfg")
+    kept = simulate(model, pol, n_agents=2, replicates=cap, steps=2000, rng=1, coupling=True, save_every=1)
+    lost = simulate(model, pol, n_agents=2, replicates=cap + 1, steps=2000, rng=1, coupling=True, save_every=1)
+    assert kept.mean_paths is not None and lost.mean_paths is None

@@ -21,10 +21,13 @@ def register(sub):
                    help="Euler steps (default: the scenario's [run] steps, else 1000)")
     p.add_argument("--seed", type=non_negative_int, default=0, help="base seed (default 0)")
     p.add_argument("--policy", choices=POLICIES, default="mfg")
-    p.add_argument("--batch-size", type=positive_int, default=None, help="replicates per unit of work (default: all)")
-    p.add_argument("--threads", type=positive_int, default=1)
+    p.add_argument("--batch-size", type=positive_int, default=None,
+                   help="replicates per unit of work (default: all of them if their mean paths fit 2**22 values, "
+                        "R (steps+1)(2n+3), else the fewest equal batches that fit; part of the settings)")
+    p.add_argument("--threads", type=positive_int, default=1, help="engine threads per unit (default 1)")
     p.add_argument("--out", required=True, help="output folder (sweep.csv, sweep.json, points/)")
     p.add_argument("--plot", action="store_true", help="also write the figures into OUT")
+    add_cluster_arguments(p)
     p.set_defaults(func=run_sweep_cmd)
 
     q = sub.add_parser("plot", help="write the figures of a sweep folder", description="Write cost, gap, "
@@ -33,15 +36,43 @@ def register(sub):
     q.set_defaults(func=run_plot)
 
 
+def add_cluster_arguments(p) -> None:
+    """``--workers | --scheduler | --scheduler-file``, ``--retries``, ``--connect-timeout``."""
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=positive_int, default=None,
+                   help="run the batches on a local dask cluster of W single-threaded worker processes")
+    g.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="run the batches on a running dask cluster (its scheduler's address)")
+    g.add_argument("--scheduler-file", default=None, metavar="FILE",
+                   help="run the batches on a running dask cluster (the file its scheduler wrote)")
+    p.add_argument("--retries", type=non_negative_int, default=2,
+                   help="further attempts of a batch that fails (default 2)")
+    p.add_argument("--connect-timeout", type=positive_int, default=20, metavar="SECONDS",
+                   help="give up on a scheduler that does not answer within this time (default 20)")
+
+
+def cluster_client(args):
+    """A context manager: a dask client as the flags ask, or None (run here)."""
+    import contextlib
+
+    if args.workers is None and args.scheduler is None and args.scheduler_file is None:
+        return contextlib.nullcontext(None)
+    from ..sweep.cluster import connect
+
+    return connect(workers=args.workers, scheduler=args.scheduler, scheduler_file=args.scheduler_file,
+                   threads=args.threads, timeout=args.connect_timeout)
+
+
 def run_sweep_cmd(args) -> int:
     from ..defaults import simulation_steps
     from ..sweep import run_sweep
 
     scenario = load(args.scenario)
-    result = run_sweep(scenario.model, n_agents=args.agents, replicates=args.replicates, out=args.out,
-                       steps=simulation_steps(args.steps, scenario), seed=args.seed, policy=args.policy,
-                       batch_size=args.batch_size, threads=args.threads, scenario_path=args.scenario,
-                       scenario_text=scenario.text)
+    with cluster_client(args) as client:
+        result = run_sweep(scenario.model, n_agents=args.agents, replicates=args.replicates, out=args.out,
+                           steps=simulation_steps(args.steps, scenario), seed=args.seed, policy=args.policy,
+                           batch_size=args.batch_size, threads=args.threads, scenario_path=args.scenario,
+                           scenario_text=scenario.text, client=client, retries=args.retries)
     print(result.table[SUMMARY_COLUMNS].to_string(index=False, float_format=lambda v: f"{v:.6g}"))
     print(f"table: {args.out}/sweep.csv")
     if args.plot:

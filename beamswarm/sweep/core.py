@@ -4,15 +4,28 @@ A sweep is a set of *units of work* ``(N, b)``: batch ``b`` of ``batch_size`` re
 ``N`` agents, run with synchronous coupling and the engine seed :func:`point_seed` ``(seed, N,
 b)``. A unit's numbers are a pure function of (model, policy, N, b, seed, steps), so they do not
 depend on which other units ran, in what order, or where; a point's row is built from its
-batches in batch order. :func:`sweep` runs every unit in this process and returns a
-:class:`SweepResult`; :mod:`beamswarm.sweep.store` wraps the same units with a folder that
-keeps each finished batch (resume, plots).
+batches in batch order. :func:`beamswarm.sweep.sweep` runs the units (here, on an executor or
+on a dask cluster: :mod:`beamswarm.sweep.execute`) and returns a :class:`SweepResult`;
+:mod:`beamswarm.sweep.store` wraps the same units with a folder that keeps each finished batch
+(resume, plots).
+
+Batch size
+----------
+Unless ``batch_size`` is given, it is a function of the command alone
+(:func:`default_batch_size`): all replicates in one batch when their per-replicate save-grid
+paths fit the memory budget :data:`PATH_BUDGET` (``R (K + 1) (2 n + 3) <= 2**22`` values, the
+engine's own rule for keeping the paths that the gap's control variate needs), else the fewest
+equal batches that fit. Seeds derive from the batch index, so the batch size is part of the
+sweep's settings (recorded in ``sweep.json``); the same command gives the same batches, the
+same seeds and the same table on any machine.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
-from dataclasses import dataclass, field
+import time
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -39,8 +52,41 @@ BATCH_KEYS = ("cost", "twin_cost", "control_variate", "chaos_T", "mean_T", "mean
               "save_times", "seed", "gap_method")
 
 
+#: Values of per-replicate save-grid paths one batch may keep: ``R * (steps + 1) * (2 n + 3)``.
+#: The engine (``beamswarm.engine.simulate``) keeps a run's paths only within this same
+#: budget (its private ``_PATH_LIMIT``, ``2**22``: 32 MiB of float64), and the gap's control
+#: variate needs them; kept here as a number of its own so the sweep does not reach into the
+#: engine's privates. If the engine's rule changes, change this with it
+#: (``tests/test_sweep.py::test_default_batch_keeps_the_paths`` checks the two agree).
+PATH_BUDGET = 2 ** 22
+
+
 class SweepError(BeamswarmError, ValueError):
     """A sweep was given bad settings, or its folder holds other settings."""
+
+
+def path_values(replicates: int, steps: int, n_states: int) -> int:
+    """Save-grid values a batch of ``replicates`` keeps: ``R (K + 1) (2 n + 3)`` (``save_every = 1``)."""
+    return int(replicates) * (int(steps) + 1) * (2 * int(n_states) + 3)
+
+
+def default_batch_size(replicates: int, steps: int, n_states: int) -> int:
+    """Replicates per batch when none is given: all of them if their paths fit :data:`PATH_BUDGET`,
+    else the fewest equal batches that fit.
+
+    With ``cap = floor(2**22 / ((K + 1)(2 n + 3)))`` replicates per batch at most, the batch
+    count is ``k = ceil(R / cap)`` and the size ``ceil(R / k) <= cap`` (the last batch may be
+    smaller). E.g. the paper model (n = 2), K = 2000, R = 1000: cap = 299, k = 4, size 250.
+    """
+    R = int(replicates)
+    cap = PATH_BUDGET // path_values(1, steps, n_states)
+    if R <= cap:
+        return R
+    if cap < 2:
+        raise SweepError(f"steps: {steps} steps are too many to keep two replicates' mean paths "
+                         f"(budget {PATH_BUDGET} values of (steps + 1) x {2 * int(n_states) + 3}); give fewer steps")
+    k = -(-R // cap)
+    return -(-R // k)
 
 
 def point_seed(seed: int, n_agents: int, batch: int) -> int:
@@ -76,17 +122,30 @@ class SweepPlan:
     policy: str
 
     @classmethod
-    def make(cls, *, agents, replicates, steps, seed, policy, batch_size=None) -> "SweepPlan":
+    def make(cls, *, agents, replicates, steps, seed, policy, batch_size=None, n_states=None) -> "SweepPlan":
+        """A validated plan; ``batch_size=None`` takes :func:`default_batch_size` (which needs the
+        model's state dimension ``n_states``). A given batch size whose paths exceed the budget
+        is refused when ``n_states`` is known."""
         if policy not in POLICIES:
             raise SweepError(f"policy: expected one of {', '.join(POLICIES)}, got {policy!r}")
         replicates = int(replicates)
         if replicates < 2:
             raise SweepError(f"replicates: expected at least 2 (standard errors need two), got {replicates}")
-        batch = replicates if batch_size is None else int(batch_size)
-        if batch < 2:
-            raise SweepError(f"batch_size: expected at least 2, got {batch}")
         if int(steps) < 1:
             raise SweepError(f"steps: expected a positive integer, got {steps}")
+        if batch_size is None:
+            if n_states is None:
+                raise TypeError("SweepPlan.make: give batch_size, or n_states for the default batch size")
+            batch = default_batch_size(replicates, steps, n_states)
+        else:
+            batch = int(batch_size)
+        if batch < 2:
+            raise SweepError(f"batch_size: expected at least 2, got {batch}")
+        if n_states is not None and path_values(min(batch, replicates), steps, n_states) > PATH_BUDGET:
+            cap = PATH_BUDGET // path_values(1, steps, n_states)
+            raise SweepError(f"batch_size: {batch} replicates x {int(steps) + 1} steps are too many to keep the mean "
+                             f"paths; give a --batch-size of at most {cap}" if cap >= 2 else
+                             f"steps: {steps} steps are too many to keep two replicates' mean paths; give fewer steps")
         return cls(agents=parse_agents(agents), replicates=replicates, batch_size=batch, steps=int(steps),
                    seed=int(seed), policy=policy)
 
@@ -121,6 +180,74 @@ def run_batch(model, policy, plan: SweepPlan, N: int, b: int, *, threads: int = 
         "mean_avg": res.mean_avg, "mean_second": res.mean_second, "save_times": res.save_times,
         "seed": np.array(res.seed),
     }
+
+
+def model_fingerprint(model) -> str:
+    """SHA-256 of the model's parameters (array bytes and labels): equal models, equal fingerprints."""
+    h = hashlib.sha256()
+    for f in fields(model):
+        v = getattr(model, f.name)
+        h.update(f.name.encode())
+        if isinstance(v, np.ndarray):
+            a = np.ascontiguousarray(v, dtype=float)
+            h.update(repr(a.shape).encode())
+            h.update(a.tobytes())
+        else:
+            h.update(repr(v).encode())
+    return h.hexdigest()
+
+
+def unit_key(fingerprint: str, plan: SweepPlan, N: int, b: int) -> str:
+    """A stable name for the unit ``(N, b)`` of ``plan`` on a model: the same unit, the same key, in
+    any run; two sweeps of one model with other settings (seed, steps, ...) never share a key."""
+    settings = repr((plan.policy, plan.seed, plan.steps, plan.batch_size, plan.replicates)).encode()
+    return f"beamswarm-{fingerprint[:12]}-{hashlib.sha256(settings).hexdigest()[:8]}-N{N}-b{b}"
+
+
+@dataclass(frozen=True)
+class UnitDelay:
+    """Test hook: sleep up to ``seconds`` before a unit (a fixed pseudo-random share per unit and
+    ``seed``), so that units finish in another order than they were submitted. Numbers unchanged."""
+
+    seconds: float
+    seed: int = 0
+
+    def __call__(self, N: int, b: int) -> None:
+        u = np.random.default_rng([int(self.seed), int(N), int(b)]).random()
+        time.sleep(self.seconds * u)
+
+
+def compute_unit(model, policy, plan: SweepPlan, N: int, b: int, threads: int = 1, delay=None) -> dict:
+    """One unit of work, wherever it runs: :func:`run_batch` and its wall time, arrays only.
+
+    Module-level and free of state so that a process pool or a dask worker can run it; the
+    numbers depend on (model, policy, plan, N, b) only. ``policy`` is an ``AffinePolicy`` or a
+    policy name; a name is resolved once per process and model (:func:`worker_policy`), so a
+    worker receives a few small arrays, not the mean field solution.
+    """
+    if isinstance(policy, str):
+        policy = worker_policy(model, policy)
+    if delay is not None:
+        delay(N, b)
+    t0 = time.perf_counter()
+    data = run_batch(model, policy, plan, N, b, threads=threads)
+    data["wall_time"] = np.array(time.perf_counter() - t0)
+    return data
+
+
+_WORKER_POLICIES: dict = {}
+
+
+def worker_policy(model, name: str):
+    """``resolve_policy(model, name)``, kept per process for the few models it last saw (a worker
+    runs many units of one model): the same function of the model as in the client, so the same
+    gains to the last bit."""
+    key = (model_fingerprint(model), name)
+    if key not in _WORKER_POLICIES:
+        if len(_WORKER_POLICIES) >= 8:
+            _WORKER_POLICIES.pop(next(iter(_WORKER_POLICIES)))
+        _WORKER_POLICIES[key] = resolve_policy(model, name)
+    return _WORKER_POLICIES[key]
 
 
 class ExactColumns:
@@ -307,54 +434,7 @@ def assemble(model, plan: SweepPlan, exact: ExactColumns, batches_of) -> SweepRe
                        paths=paths)
 
 
-def sweep(model, policy="mfg", *, n_agents, replicates, steps=None, seed=0, batch_size=None, threads=1,
-          progress=None) -> SweepResult:
-    """Run an N-sweep in this process (nothing is written; see :func:`beamswarm.sweep.run_sweep`).
-
-    Parameters
-    ----------
-    model : LQModel
-    policy : str
-        A mean field policy name (:data:`beamswarm.policy.POLICIES`).
-    n_agents : iterable of int or str
-        Agent counts, e.g. ``[2, 5, 10]`` or ``"2,5,10"``.
-    replicates : int
-        Replicates per N (``>= 2``).
-    steps : int, optional
-        Euler steps (default :data:`beamswarm.defaults.SIMULATION_STEPS`).
-    seed : int
-        Base seed; batch ``b`` of ``N`` runs with :func:`point_seed` ``(seed, N, b)``.
-    batch_size : int, optional
-        Replicates per unit of work (default: all of them).
-    threads : int
-        Engine threads (results do not depend on it).
-    progress : bool, optional
-        Progress bar over units; default: only when stderr is a terminal.
-    """
-    from ..defaults import simulation_steps
-
-    plan = SweepPlan.make(agents=n_agents, replicates=replicates, steps=simulation_steps(steps), seed=seed,
-                          policy=policy, batch_size=batch_size)
-    pol = resolve_policy(model, policy)
-    exact = ExactColumns(model, pol, plan.steps)
-    done = {}
-    with progress_bar(len(plan.units()), progress) as bar:
-        for N, b in plan.units():
-            bar.set_postfix_str(f"N={N} batch {b + 1}/{plan.batches}")
-            done[(N, b)] = run_batch(model, pol, plan, N, b, threads=threads)
-            bar.update(1)
-    return assemble(model, plan, exact, lambda N: [done[(N, b)] for b in range(plan.batches)])
-
-
-def progress_bar(total: int, show=None):
-    """A tqdm bar over units of work, shown on a terminal (or when ``show`` is True)."""
-    import sys
-
-    from tqdm.auto import tqdm
-
-    show = sys.stderr.isatty() if show is None else bool(show)
-    return tqdm(total=total, disable=not show, desc="sweep", unit="batch")
-
-
-__all__ = ["sweep", "SweepResult", "SweepPlan", "SweepError", "PointPaths", "COLUMNS", "GAP_METHOD", "point_seed",
-           "parse_agents", "run_batch", "ExactColumns", "summarize_point", "pool_paths", "assemble", "joint_gap_test"]
+__all__ = ["SweepResult", "SweepPlan", "SweepError", "PointPaths", "COLUMNS", "GAP_METHOD", "PATH_BUDGET",
+           "point_seed", "parse_agents", "default_batch_size", "path_values", "run_batch", "compute_unit", "unit_key",
+           "model_fingerprint", "UnitDelay", "worker_policy", "ExactColumns", "summarize_point", "pool_paths", "assemble",
+           "joint_gap_test"]

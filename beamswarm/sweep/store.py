@@ -30,20 +30,18 @@ rerunning the same command resumes and ends with exactly the table of an uninter
 from __future__ import annotations
 
 import datetime
-import hashlib
 import json
 import os
 import socket
-import sys
 import tempfile
-import time
 import warnings
 from dataclasses import asdict, fields
 from pathlib import Path
 
 import numpy as np
 
-from .core import BATCH_KEYS, COLUMNS, ExactColumns, SweepError, SweepPlan, assemble, progress_bar, run_batch
+from .core import BATCH_KEYS, COLUMNS, ExactColumns, SweepError, SweepPlan, assemble, model_fingerprint
+from .execute import progress_bar, run_units
 
 FORMAT = 2
 FLOAT_FORMAT = "%.17g"
@@ -73,21 +71,6 @@ def model_from_json(data: dict):
     for key in _MODEL_ARRAYS:
         kw[key] = np.asarray(kw[key], dtype=float)
     return LQModel(**kw)
-
-
-def model_fingerprint(model) -> str:
-    """SHA-256 of the model's parameters (array bytes and labels): equal models, equal fingerprints."""
-    h = hashlib.sha256()
-    for f in fields(model):
-        v = getattr(model, f.name)
-        h.update(f.name.encode())
-        if isinstance(v, np.ndarray):
-            a = np.ascontiguousarray(v, dtype=float)
-            h.update(repr(a.shape).encode())
-            h.update(a.tobytes())
-        else:
-            h.update(repr(v).encode())
-    return h.hexdigest()
 
 
 # ------------------------------------------------------------------ files
@@ -262,19 +245,22 @@ def _batch_meta(plan: SweepPlan, fingerprint: str, N: int, b: int) -> dict:
 
 
 def run_sweep(model, *, n_agents, replicates, out, policy="mfg", steps=None, seed=0, batch_size=None, threads=1,
-              scenario_text=None, scenario_path=None, progress=None, _after_batch=None):
+              scenario_text=None, scenario_path=None, progress=None, executor=None, client=None, retries=0,
+              _after_batch=None, _delay=None):
     """Run (or resume) an N-sweep into the folder ``out``; returns its :class:`SweepResult`.
 
-    The same as :func:`beamswarm.sweep.sweep`, with every finished batch written to
-    ``out/points`` as it arrives and the table ``out/sweep.csv`` rebuilt after each one;
-    rerunning resumes. ``scenario_text`` (and ``scenario_path``) record where the model came
-    from. Every setting is validated before anything is created.
+    The same as :func:`beamswarm.sweep.sweep` (``executor=``, ``client=``, ``retries=`` as
+    there), with every finished batch written to ``out/points`` as it arrives, whatever worker
+    computed it, and the table ``out/sweep.csv`` rebuilt after each one; rerunning resumes, in
+    this mode or any other (the batches are the same whoever computed them). Only this process
+    writes to ``out``: workers need no access to it. ``scenario_text`` (and ``scenario_path``)
+    record where the model came from. Every setting is validated before anything is created.
     """
     from ..defaults import simulation_steps
     from ..policy import resolve_policy
 
     plan = SweepPlan.make(agents=n_agents, replicates=replicates, steps=simulation_steps(steps), seed=seed,
-                          policy=policy, batch_size=batch_size)
+                          policy=policy, batch_size=batch_size, n_states=model.n)
     if plan.seed < 0:
         raise SweepError(f"seed: expected a non-negative integer, got {plan.seed}")
     pol = resolve_policy(model, policy)
@@ -305,11 +291,9 @@ def run_sweep(model, *, n_agents, replicates, out, policy="mfg", steps=None, see
         store.write_table(result.table)
         work = [(N, b) for N, b in plan.units() if (N, b) not in loaded]
         with progress_bar(len(work), progress) as bar:
-            for N, b in work:
+            for N, b, data in run_units(model, pol, plan, work, executor=executor, client=client, retries=retries,
+                                        threads=threads, _delay=_delay):
                 bar.set_postfix_str(f"N={N} batch {b + 1}/{plan.batches}")
-                t0 = time.perf_counter()
-                data = run_batch(model, pol, plan, N, b, threads=threads)
-                data["wall_time"] = np.array(time.perf_counter() - t0)
                 store.save_batch(N, b, data, _batch_meta(plan, fingerprint, N, b))
                 loaded[(N, b)] = data
                 result = assemble(model, every, exact, batches_of)

@@ -1,0 +1,106 @@
+"""dask.distributed for sweeps: connecting to a cluster (or starting a local one), warming workers.
+
+Imported only on the client path (:func:`beamswarm.sweep.execute.run_units` with ``client=``,
+the CLI's ``--workers/--scheduler/--scheduler-file``): ``import beamswarm`` never imports dask.
+
+Numba on workers
+----------------
+Each worker process compiles the engine's kernels once: :func:`warm_up` registers a worker
+plugin that runs a tiny unit of the sweep's model (2 agents, 2 replicates, 2 steps) on every
+worker, present and future (a replacement worker is warmed when it joins), off the worker's
+event loop. The kernels are compiled with numba's on-disk cache (``cache=True``): workers that
+share the package's file system (every ``LocalCluster``, most clusters with a shared home)
+load the first worker's compiled code instead of compiling again. Workers of a
+:func:`connect` ``LocalCluster`` run one task at a time (``threads_per_worker=1``) with
+``NUMBA_NUM_THREADS`` set to the engine's ``threads`` (1 by default), so W workers use W
+cores; start external workers the same way (``NUMBA_NUM_THREADS=1 dask worker ...
+--nthreads 1``).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+from pathlib import Path
+
+from distributed.diagnostics.plugin import WorkerPlugin
+
+from .core import SweepError, SweepPlan, compute_unit, model_fingerprint
+
+#: Seconds to wait for a scheduler (and for a local cluster's workers) before giving up.
+CONNECT_TIMEOUT = 20.0
+
+
+class NumbaWarmup(WorkerPlugin):
+    """Run a tiny unit of ``model`` on each worker as it starts, so numba compiles before the first task."""
+
+    idempotent = True
+
+    def __init__(self, model, policy: str, threads: int = 1):
+        self.model, self.policy, self.threads = model, policy, threads
+
+    async def setup(self, worker):
+        await asyncio.to_thread(self.warm)
+
+    def warm(self):
+        plan = SweepPlan.make(agents=[2], replicates=2, steps=2, seed=0, policy=self.policy, batch_size=2)
+        compute_unit(self.model, self.policy, plan, 2, 0, self.threads)
+
+
+def warm_up(client, model, policy: str, *, threads: int = 1) -> None:
+    """Compile the engine for ``model`` and solve its ``policy`` (a name) on every worker of
+    ``client``, now and as workers join."""
+    name = f"beamswarm-warmup-{model_fingerprint(model)[:12]}-{policy}-t{threads}"
+    client.register_plugin(NumbaWarmup(model, policy, threads), name=name)
+
+
+@contextlib.contextmanager
+def connect(*, workers: int | None = None, scheduler: str | None = None, scheduler_file=None,
+            threads: int = 1, timeout: float = CONNECT_TIMEOUT):
+    """A ``distributed.Client``: on a new ``LocalCluster`` of ``workers`` processes, or connected to
+    a running scheduler (``scheduler="tcp://host:port"`` or its ``scheduler_file``).
+
+    The local cluster has single-threaded worker processes (``processes=True,
+    threads_per_worker=1``), no dashboard, and ``NUMBA_NUM_THREADS=threads`` on each worker.
+    A scheduler that cannot be reached within ``timeout`` seconds is a one-line
+    :class:`~beamswarm.sweep.SweepError`. Closes what it opened on exit.
+    """
+    import dask
+    from distributed import Client, LocalCluster
+
+    given = [x for x in (workers, scheduler, scheduler_file) if x is not None]
+    if len(given) != 1:
+        raise SweepError("give exactly one of workers, scheduler or scheduler_file")
+    timeout = float(timeout)
+    config = {"distributed.comm.timeouts.connect": f"{timeout}s", "distributed.worker.daemon": False}
+    with contextlib.ExitStack() as stack:
+        stack.enter_context(dask.config.set(config))
+        if workers is not None:
+            workers = int(workers)
+            if workers < 1:
+                raise SweepError(f"workers: expected a positive integer, got {workers}")
+            env = {"NUMBA_NUM_THREADS": str(int(threads)), "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
+                   "MKL_NUM_THREADS": "1"}
+            cluster = stack.enter_context(LocalCluster(
+                n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                silence_logs=logging.ERROR, env=env))
+            client = stack.enter_context(Client(cluster, timeout=timeout))
+        else:
+            where = f"the dask scheduler at {scheduler}" if scheduler is not None else \
+                f"the dask scheduler of {scheduler_file}"
+            if scheduler_file is not None and not Path(scheduler_file).is_file():
+                raise SweepError(f"--scheduler-file {scheduler_file}: no such file (the scheduler writes it "
+                                 f"with --scheduler-file)")
+            try:
+                client = Client(scheduler, scheduler_file=None if scheduler_file is None else str(scheduler_file),
+                                timeout=timeout)
+            except (OSError, TimeoutError, ValueError) as exc:
+                text = " ".join(str(exc).split())
+                raise SweepError(f"cannot reach {where} within {timeout:g} s ({type(exc).__name__}: {text})") \
+                    from None
+            stack.enter_context(client)
+        yield client
+
+
+__all__ = ["connect", "warm_up", "NumbaWarmup", "CONNECT_TIMEOUT"]

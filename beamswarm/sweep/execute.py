@@ -1,0 +1,207 @@
+"""Running a sweep's units of work: in this process, on any executor, or on a dask cluster.
+
+A unit ``(N, b)`` of a sweep is a pure function of (model, policy, plan, N, b)
+(:func:`beamswarm.sweep.core.compute_unit`); it returns its batch's arrays and nothing else. So
+where it runs does not change its numbers, and the caller combines the arrays by key, never by
+completion order: the table is bitwise identical for any number of workers and any order of
+completion. Three ways to run them, one generator (:func:`run_units`):
+
+* in this process (``executor=None, client=None``), in plan order;
+* on any :class:`concurrent.futures.Executor` (``executor=``): a
+  :class:`~concurrent.futures.ProcessPoolExecutor`, ``distributed.Client.get_executor()``,
+  ``mpi4py.futures.MPIPoolExecutor``; a failed unit is submitted again up to ``retries`` times;
+* on a ``distributed.Client`` (``client=``): each unit is a task with a stable key
+  (:func:`~beamswarm.sweep.core.unit_key`), ``retries`` passed to the scheduler, results
+  collected with ``distributed.as_completed``; the workers are warmed first (numba compiled
+  once per worker process, :mod:`beamswarm.sweep.cluster`). A worker lost mid-run costs only
+  its running tasks, which the scheduler runs again on another worker.
+
+A unit that still fails (a model that blows up, retries exhausted, a task whose workers all
+died) ends the run with one :class:`~beamswarm.sweep.core.SweepError` naming the unit; the units
+not yet finished are cancelled. dask is imported only on the client path.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+
+from ..policy import resolve_policy
+from .core import ExactColumns, SweepError, SweepPlan, assemble, compute_unit, model_fingerprint, unit_key
+
+
+def run_units(model, policy, plan: SweepPlan, units, *, executor=None, client=None, retries: int = 0,
+              threads: int = 1, _delay=None):
+    """Run ``units`` (pairs ``(N, b)`` of ``plan``) and yield ``(N, b, arrays)`` as each finishes.
+
+    Parameters
+    ----------
+    model : LQModel
+    policy : AffinePolicy
+        ``resolve_policy(model, plan.policy)``, used here; workers resolve ``plan.policy`` themselves
+        (once per process, :func:`~beamswarm.sweep.core.worker_policy`).
+    plan : SweepPlan
+    units : list of (int, int)
+    executor : concurrent.futures.Executor, optional
+    client : distributed.Client, optional
+        At most one of ``executor`` and ``client``; neither runs the units here, in order.
+    retries : int
+        Further attempts of a failed unit (client: the scheduler's ``retries``).
+    threads : int
+        Engine threads per unit (numbers do not depend on it).
+
+    Yields
+    ------
+    (N, b, dict)
+        In completion order: combine by key.
+    """
+    units = [(int(N), int(b)) for N, b in units]
+    retries = int(retries)
+    if retries < 0:
+        raise SweepError(f"retries: expected a non-negative integer, got {retries}")
+    if executor is not None and client is not None:
+        raise SweepError("give an executor or a dask client, not both")
+    # elsewhere, the policy travels by name and is solved once per worker process
+    if client is not None:
+        yield from _on_client(client, model, plan.policy, plan, units, retries, threads, _delay)
+    elif executor is not None:
+        yield from _on_executor(executor, model, plan.policy, plan, units, retries, threads, _delay)
+    else:
+        for N, b in units:
+            yield N, b, _attempt(lambda: compute_unit(model, policy, plan, N, b, threads, _delay), N, b, retries)
+
+
+def _attempt(fn, N, b, retries):
+    for attempt in range(retries + 1):
+        try:
+            return fn()
+        except Exception as exc:
+            if attempt == retries:
+                raise unit_failed(N, b, retries + 1, exc) from exc
+
+
+def unit_failed(N: int, b: int, attempts: int, exc: BaseException) -> SweepError:
+    """One line naming the unit and why it failed (the cause's own text, on one line)."""
+    text = " ".join(str(exc).split())
+    if len(text) > 300:
+        text = text[:297] + "..."
+    tries = f" after {attempts} attempts" if attempts > 1 else ""
+    return SweepError(f"unit N={N} batch {b} failed{tries}: {type(exc).__name__}: {text}")
+
+
+def _on_executor(executor, model, policy, plan, units, retries, threads, delay):
+    tries = {u: 0 for u in units}
+    pending = {}
+
+    def submit(u):
+        tries[u] += 1
+        pending[executor.submit(compute_unit, model, policy, plan, u[0], u[1], threads, delay)] = u
+
+    try:
+        for u in units:
+            submit(u)
+        while pending:
+            done, _ = cf.wait(list(pending), return_when=cf.FIRST_COMPLETED)
+            for fut in done:
+                u = pending.pop(fut)
+                exc = fut.exception()
+                if exc is None:
+                    yield u[0], u[1], fut.result()
+                elif tries[u] <= retries:
+                    submit(u)
+                else:
+                    raise unit_failed(u[0], u[1], tries[u], exc) from exc
+    finally:
+        for fut in pending:
+            fut.cancel()
+
+
+def _on_client(client, model, policy, plan, units, retries, threads, delay):
+    from distributed import as_completed
+
+    from .cluster import warm_up
+
+    warm_up(client, model, policy, threads=threads)
+    fingerprint = model_fingerprint(model)
+    futures = {}
+    for N, b in units:
+        key = unit_key(fingerprint, plan, N, b) + ("" if delay is None else f"-delay{delay.seed}")
+        fut = client.submit(compute_unit, model, policy, plan, N, b, threads, delay, key=key, retries=retries,
+                            pure=False)
+        futures[fut.key] = (fut, (N, b))
+    try:
+        for fut in as_completed([f for f, _ in futures.values()]):
+            N, b = futures[fut.key][1]
+            if fut.status != "finished":
+                exc = fut.exception()
+                raise unit_failed(N, b, retries + 1, exc) from exc
+            data = fut.result()
+            del futures[fut.key]
+            fut.release()
+            yield N, b, data
+    finally:
+        if futures:
+            client.cancel([f for f, _ in futures.values()])
+
+
+def sweep(model, policy="mfg", *, n_agents, replicates, steps=None, seed=0, batch_size=None, threads=1,
+          progress=None, executor=None, client=None, retries=0, _delay=None):
+    """Run an N-sweep and return its :class:`~beamswarm.sweep.SweepResult` (nothing is written; see
+    :func:`beamswarm.sweep.run_sweep`).
+
+    Parameters
+    ----------
+    model : LQModel
+    policy : str
+        A mean field policy name (:data:`beamswarm.policy.POLICIES`).
+    n_agents : iterable of int or str
+        Agent counts, e.g. ``[2, 5, 10]`` or ``"2,5,10"``.
+    replicates : int
+        Replicates per N (``>= 2``).
+    steps : int, optional
+        Euler steps (default :data:`beamswarm.defaults.SIMULATION_STEPS`).
+    seed : int
+        Base seed; batch ``b`` of ``N`` runs with :func:`~beamswarm.sweep.point_seed` ``(seed, N, b)``.
+    batch_size : int, optional
+        Replicates per unit of work (default :func:`~beamswarm.sweep.core.default_batch_size`: all
+        of them when their mean paths fit the memory budget, else the fewest equal batches that fit).
+    threads : int
+        Engine threads per unit (results do not depend on it).
+    progress : bool, optional
+        Progress bar over batches; default: only when stderr is a terminal.
+    executor : concurrent.futures.Executor, optional
+        Run the units on it (a process pool, ``Client.get_executor()``, ``mpi4py.futures``).
+    client : distributed.Client, optional
+        Run the units as tasks of a dask cluster (:func:`beamswarm.sweep.cluster.connect`).
+    retries : int
+        Further attempts of a failed unit.
+
+    The table is bitwise identical for every choice of ``executor``/``client``, worker count and
+    completion order.
+    """
+    from ..defaults import simulation_steps
+
+    plan = SweepPlan.make(agents=n_agents, replicates=replicates, steps=simulation_steps(steps), seed=seed,
+                          policy=policy, batch_size=batch_size, n_states=model.n)
+    pol = resolve_policy(model, policy)
+    exact = ExactColumns(model, pol, plan.steps)
+    done = {}
+    with progress_bar(len(plan.units()), progress) as bar:
+        for N, b, data in run_units(model, pol, plan, plan.units(), executor=executor, client=client,
+                                    retries=retries, threads=threads, _delay=_delay):
+            done[(N, b)] = data
+            bar.set_postfix_str(f"N={N} batch {b + 1}/{plan.batches}")
+            bar.update(1)
+    return assemble(model, plan, exact, lambda N: [done[(N, b)] for b in range(plan.batches)])
+
+
+def progress_bar(total: int, show=None):
+    """A tqdm bar over batches (units of work), shown on a terminal (or when ``show`` is True)."""
+    import sys
+
+    from tqdm.auto import tqdm
+
+    show = sys.stderr.isatty() if show is None else bool(show)
+    return tqdm(total=total, disable=not show, desc="sweep", unit="batch")
+
+
+__all__ = ["run_units", "sweep", "unit_failed", "progress_bar"]
