@@ -45,7 +45,8 @@ def run_units(model, policy, plan: SweepPlan, units, *, executor=None, client=No
     client : distributed.Client, optional
         At most one of ``executor`` and ``client``; neither runs the units here, in order.
     retries : int
-        Further attempts of a failed unit (client: the scheduler's ``retries``).
+        Further attempts of a failed unit on an executor or a cluster (client: the scheduler's
+        ``retries``); in this process a failure is final.
     threads : int
         Engine threads per unit (numbers do not depend on it).
 
@@ -66,17 +67,13 @@ def run_units(model, policy, plan: SweepPlan, units, *, executor=None, client=No
     elif executor is not None:
         yield from _on_executor(executor, model, plan.policy, plan, units, retries, threads, _delay)
     else:
+        # here a failure is deterministic: no retries
         for N, b in units:
-            yield N, b, _attempt(lambda: compute_unit(model, policy, plan, N, b, threads, _delay), N, b, retries)
-
-
-def _attempt(fn, N, b, retries):
-    for attempt in range(retries + 1):
-        try:
-            return fn()
-        except Exception as exc:
-            if attempt == retries:
-                raise unit_failed(N, b, retries + 1, exc) from exc
+            try:
+                data = compute_unit(model, policy, plan, N, b, threads, _delay)
+            except Exception as exc:
+                raise unit_failed(N, b, 1, exc) from exc
+            yield N, b, data
 
 
 def unit_failed(N: int, b: int, attempts: int, exc: BaseException) -> SweepError:
