@@ -14,9 +14,10 @@ from ..errors import BeamswarmError
 from . import bench as _bench
 from . import simulate as _simulate
 from . import solve as _solve
+from . import study as _study
 from . import sweep as _sweep
 
-_COMMANDS = [_solve, _simulate, _sweep, _bench]
+_COMMANDS = [_solve, _simulate, _sweep, _study, _bench]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -51,7 +51,7 @@ from .optical import (
     optical_beam_model,
 )
 
-__all__ = ["Scenario", "load_scenario"]
+__all__ = ["Scenario", "load_scenario", "scenario_from_data"]
 
 
 @dataclass(frozen=True)
@@ -218,7 +218,15 @@ def load_scenario(path: str | Path) -> Scenario:
         raise ScenarioError(f"{file}: invalid TOML: not UTF-8 text ({exc.reason})") from None
     except OSError as exc:
         raise ScenarioError(f"cannot read scenario file {file}: {exc.strerror or exc}") from None
+    return scenario_from_data(data, path, text=text)
 
+
+def scenario_from_data(data: dict, path: str | Path | None = None, *, text: str | None = None) -> Scenario:
+    """A scenario from already parsed TOML data (the layout of the module docstring), validated as
+    :func:`load_scenario` validates a file; ``path`` names it in messages. For data built or
+    modified in code (a parameter study varies fields of a scenario file's data)."""
+    path = None if path is None else Path(path)
+    file = "<data>" if path is None else str(path)
     top = _Table(file, "", data)
     top.check_keys(_TOP, _TOP_OPTIONAL)
     if ("optical" in data) == ("model" in data):

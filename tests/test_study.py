@@ -1,0 +1,115 @@
+"""Parameter studies: a 2 x 3 grid on the paper scenario runs, resumes after an interruption to
+the identical table, plots, and names bad study files in one line."""
+
+import subprocess
+import sys
+
+import pandas as pd
+import pytest
+
+from beamswarm.sweep import SweepError
+from beamswarm.sweep.study import STUDY_COLUMNS, load_study, run_study, write_study_figures
+from conftest import ROOT
+
+STUDY = """
+scenario = "{scenario}"
+agents = [5, 10, 20]
+replicates = 20
+steps = 8
+seed = 2
+
+[[vary]]
+field = "cost.Qbar"
+scale = [0.5, 1.0, 2.0]
+
+[[vary]]
+field = "T"
+values = [0.5, 1.0, 1.5]
+"""
+
+
+@pytest.fixture()
+def study_file(tmp_path):
+    """Two fields, three values each (9 points), small sweeps; the scenario path is relative."""
+    (tmp_path / "sc").mkdir()
+    (tmp_path / "sc" / "paper.toml").write_text((ROOT / "scenarios" / "paper.toml").read_text())
+    path = tmp_path / "studies" / "s.toml"
+    path.parent.mkdir()
+    path.write_text(STUDY.format(scenario="../sc/paper.toml"))
+    return path
+
+
+@pytest.fixture()
+def whole(study_file, tmp_path):
+    return run_study(study_file, tmp_path / "whole")
+
+
+def test_study_table_and_plots(whole, tmp_path):
+    t = whole.table
+    assert list(t.columns) == ["point", "cost.Qbar (scale)", "T", *STUDY_COLUMNS]
+    assert len(t) == 9 * 3 and list(t["point"].unique()) == list(range(9))
+    # the grid is applied: T changes the exact gap and PoA, the Qbar scale changes the exact gap
+    first = t[t.N == 5].set_index("point")
+    assert first.loc[0, "T"] == 0.5 and first.loc[1, "T"] == 1.0 and first.loc[3, "cost.Qbar (scale)"] == 1.0
+    assert first["gap_exact"].nunique() == 9 and first.loc[0, "PoA"] != first.loc[1, "PoA"]
+    # the point with the scenario's own values has the scenario's PoA
+    from beamswarm import load_scenario, price_of_anarchy
+
+    assert first.loc[4, "PoA"] == price_of_anarchy(load_scenario(ROOT / "scenarios" / "paper.toml").model,
+                                                   steps=2000).poa
+    assert (t["gap_ci_low"] < t["gap_mean"]).all() and (t["gap_mean"] < t["gap_ci_high"]).all()
+    assert t.groupby("point")["gap_slope"].nunique().max() == 1       # one slope per point
+    paths = write_study_figures(whole, tmp_path)
+    assert sorted(p.name for p in paths) == ["gap_slope_vs_T.png", "gap_slope_vs_cost_Qbar_scale.png",
+                                             "poa_vs_T.png", "poa_vs_cost_Qbar_scale.png"]
+    assert all(p.stat().st_size > 5000 for p in paths)
+    long = whole.to_pandas()
+    assert set(long["quantity"]) == set(STUDY_COLUMNS[1:])
+
+
+def test_interrupted_study_resumes_to_the_identical_table(study_file, whole, tmp_path):
+    class Stop(Exception):
+        pass
+
+    def stop(i):
+        if i == 3:
+            raise Stop
+
+    cut = tmp_path / "cut"
+    with pytest.raises(Stop):
+        run_study(study_file, cut, _after_point=stop)
+    assert sorted(pd.read_csv(cut / "study.csv")["point"].unique()) == [0, 1, 2, 3]
+    run_study(study_file, cut)
+    assert (cut / "study.csv").read_bytes() == (tmp_path / "whole" / "study.csv").read_bytes()
+    # another grid into the same folder is refused
+    study_file.write_text(study_file.read_text().replace("[0.5, 1.0, 1.5]", "[0.5, 1.0]"))
+    with pytest.raises(SweepError, match="other settings"):
+        run_study(study_file, cut)
+
+
+@pytest.mark.parametrize("change, message", [
+    (("\"cost.Qbar\"", "\"cost.Qbarr\""), "vary field 'cost.Qbarr': the scenario has no such key"),
+    (("\"cost.Qbar\"", "\"nothing.Qbar\""), "the scenario has no table 'nothing'"),
+    (("scale = [0.5, 1.0, 2.0]", "scale = []"), "must be a non-empty list"),
+    (("seed = 2", "sed = 2"), "unknown key 'sed'"),
+    (("values = [0.5, 1.0, 1.5]", "values = [0.5, -1.0]"), "T"),
+])
+def test_bad_study_files_are_one_line_errors(study_file, tmp_path, change, message):
+    study_file.write_text(study_file.read_text().replace(*change))
+    p = subprocess.run([sys.executable, "-m", "beamswarm", "study", str(study_file), "--out", str(tmp_path / "o")],
+                       cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and message in p.stderr, p.stderr
+    assert not (tmp_path / "o").exists()      # checked before anything is created
+
+
+def test_the_shipped_study_file_parses():
+    study = load_study(ROOT / "scenarios" / "studies" / "paper_coupling_horizon.toml")
+    assert len(study.points()) == 9 and study.scenario_path == (ROOT / "scenarios" / "paper.toml").resolve()
+
+
+def test_study_cli(study_file, tmp_path):
+    from beamswarm.cli import main
+
+    study_file.write_text(study_file.read_text().replace("[0.5, 1.0, 1.5]", "[1.0]"))
+    assert main(["study", str(study_file), "--out", str(tmp_path / "o")]) == 0
+    assert (tmp_path / "o" / "poa_vs_T.png").exists() and len(pd.read_csv(tmp_path / "o" / "study.csv")) == 9
