@@ -94,7 +94,7 @@ def _on_executor(executor, model, policy, plan, units, retries, threads, delay):
         pending[executor.submit(compute_unit, model, policy, plan, u[0], u[1], threads, delay)] = u
 
     try:
-        for u in units:
+        for u in sorted(units, key=lambda u: -_work(plan, *u)):   # longest first: the last ones are short
             submit(u)
         while pending:
             done, _ = cf.wait(list(pending), return_when=cf.FIRST_COMPLETED)
@@ -123,7 +123,8 @@ def _on_client(client, model, policy, plan, units, retries, threads, delay):
     for N, b in units:
         key = unit_key(fingerprint, plan, N, b) + ("" if delay is None else f"-delay{delay.seed}")
         fut = client.submit(compute_unit, model, policy, plan, N, b, threads, delay, key=key, retries=retries,
-                            pure=False)
+                            pure=False, priority=_work(plan, N, b))   # longest first: a short tail
+
         futures[fut.key] = (fut, (N, b))
     try:
         for fut in as_completed([f for f, _ in futures.values()]):
@@ -138,6 +139,11 @@ def _on_client(client, model, policy, plan, units, retries, threads, delay):
     finally:
         if futures:
             client.cancel([f for f, _ in futures.values()])
+
+
+def _work(plan, N, b) -> int:
+    """A unit's cost in agent-replicate-steps (which units to start first; no effect on numbers)."""
+    return N * plan.batch_replicates(b) * plan.steps
 
 
 def sweep(model, policy="mfg", *, n_agents, replicates, steps=None, seed=0, batch_size=None, threads=1,
