@@ -174,12 +174,15 @@ def test_a_worker_killed_mid_run_loses_nothing(cluster, reference, tmp_path):
 
 
 def test_a_model_that_blows_up_is_one_line_after_its_retries(cluster, tmp_path):
-    """A closed loop that is unstable at this step (R = 1e-8: the Euler step overflows): each unit
-    fails the same way on every attempt; the run ends after 1 + --retries attempts, exit 2, one line."""
+    """A closed loop that is unstable at this step (R = 1e-6, T = 3, 300 steps: |1 - K dt| ~ 9, the
+    Euler step overflows): each unit fails the same way on every attempt; the run ends after
+    1 + --retries attempts, exit 2, one line. (The exact theory of this stiff model takes most of
+    the test's time; its overflow warnings are silenced.)"""
     bad = tmp_path / "blowup.toml"
-    bad.write_text(SCALAR.read_text().replace("R = 1.0\n", "R = 1.0e-8\n").replace('name = "scalar"', 'name = "blowup"'))
+    bad.write_text(SCALAR.read_text().replace("R = 1.0\n", "R = 1.0e-6\n").replace("T = 1.0\n", "T = 3.0\n")
+                   .replace('name = "scalar"', 'name = "blowup"'))
     t0 = time.monotonic()
-    code, _, err = cli("sweep", str(bad), "--agents", "2,3", "--replicates", "4", "--steps", "100", "--out",
+    code, _, err = cli("sweep", str(bad), "--agents", "2,3", "--replicates", "4", "--steps", "300", "--out",
                        str(tmp_path / "o"), "--scheduler", cluster.address, "--retries", "1")
     lines = err.strip().splitlines()
     assert code == 2 and len(lines) == 1, err
