@@ -31,7 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import ModelError
-from .policy import POLICIES, AffinePolicy, resolve_policy
+from .policy import POLICIES, AffinePolicy, default_policy, resolve_policy
 from .stats import stderr, two_sided_p, z_score
 from .tables import LongTable
 
@@ -137,12 +137,6 @@ def exact_reference(model, policy, *, n_agents, steps, deviator=None, exploitabi
         limit_continuous=exact_cost(model, pop, n_agents=math.inf),
         exploitability=eps, exploitability_discrete=eps_disc, best_response=br,
     )
-
-
-def default_policy(model) -> str:
-    """The policy that is the mean field equilibrium in the limit: ``mfg-feedback`` (feedback on
-    the measured mean of the others) when the model has common noise, else ``mfg``."""
-    return "mfg-feedback" if model.has_common_noise else "mfg"
 
 
 #: Relative difference between a policy's own limit and its concept's solution value beyond

@@ -135,6 +135,12 @@ def build_policy(model, name: str) -> AffinePolicy:
     return AffinePolicy(name=name, gains=gains, m=model.m, n=model.n)
 
 
+def default_policy(model) -> str:
+    """The policy that is the mean field equilibrium in the limit: ``mfg-feedback`` (feedback on
+    the measured mean of the others) when the model has common noise, else ``mfg``."""
+    return "mfg-feedback" if model.has_common_noise else "mfg"
+
+
 def resolve_policy(model, policy, what: str = "policy") -> AffinePolicy:
     """An :class:`AffinePolicy` for ``model``: given one (checked against its sizes) or built by name."""
     if isinstance(policy, str):

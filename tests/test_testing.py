@@ -205,7 +205,7 @@ def synthetic_sweep(slope, *, noise=0.0, seed=0):
     rng = np.random.default_rng(seed)
     gap = 3.0 * N ** slope * np.exp(noise * rng.standard_normal(N.size))
     table = pd.DataFrame({"N": N.astype(int), "gap_mean": gap, "gap_stderr": np.maximum(noise, 1e-3) * gap})
-    plan = SweepPlan.make(agents=N.astype(int), replicates=50, steps=20, seed=seed, policy="mfg")
+    plan = SweepPlan.make(agents=N.astype(int), replicates=50, steps=20, seed=seed, policy="mfg", batch_size=50)
     return SweepResult(table=table, plan=plan, state_names=("x1", "x2"))
 
 

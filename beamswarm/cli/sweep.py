@@ -20,7 +20,9 @@ def register(sub):
     p.add_argument("--steps", type=positive_int, default=None,
                    help="Euler steps (default: the scenario's [run] steps, else 1000)")
     p.add_argument("--seed", type=non_negative_int, default=0, help="base seed (default 0)")
-    p.add_argument("--policy", choices=POLICIES, default="mfg")
+    p.add_argument("--policy", choices=POLICIES, default=None,
+                   help="policy every agent plays (default: the limit equilibrium, mfg-feedback when the model has "
+                        "common noise, else mfg)")
     p.add_argument("--batch-size", type=positive_int, default=None,
                    help="replicates per unit of work (default: all of them if their mean paths fit 2**22 values, "
                         "R (steps+1)(2n+3), else the fewest equal batches that fit; part of the settings)")

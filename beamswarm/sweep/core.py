@@ -98,8 +98,11 @@ def point_seed(seed: int, n_agents: int, batch: int) -> int:
 def parse_agents(agents) -> tuple:
     """Agent counts from an iterable or a comma-separated string; each ``>= 2``, no duplicates."""
     if isinstance(agents, str):
+        parts = agents.split(",")
+        if any(not a.strip() for a in parts):
+            raise SweepError(f"agents: expected a comma-separated list of integers with no empty entry, got {agents!r}")
         try:
-            agents = [int(a) for a in agents.split(",") if a.strip()]
+            agents = [int(a) for a in parts]
         except ValueError:
             raise SweepError(f"agents: expected a comma-separated list of integers, got {agents!r}") from None
     agents = tuple(int(a) for a in agents)

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 
-from ..policy import resolve_policy
+from ..policy import default_policy, resolve_policy
 from .core import ExactColumns, SweepError, SweepPlan, assemble, compute_unit, model_fingerprint, unit_key
 
 
@@ -146,7 +146,7 @@ def _work(plan, N, b) -> int:
     return N * plan.batch_replicates(b) * plan.steps
 
 
-def sweep(model, policy="mfg", *, n_agents, replicates, steps=None, seed=0, batch_size=None, threads=1,
+def sweep(model, policy=None, *, n_agents, replicates, steps=None, seed=0, batch_size=None, threads=1,
           progress=None, executor=None, client=None, retries=0, _delay=None):
     """Run an N-sweep and return its :class:`~beamswarm.sweep.SweepResult` (nothing is written; see
     :func:`beamswarm.sweep.run_sweep`).
@@ -154,8 +154,10 @@ def sweep(model, policy="mfg", *, n_agents, replicates, steps=None, seed=0, batc
     Parameters
     ----------
     model : LQModel
-    policy : str
-        A mean field policy name (:data:`beamswarm.policy.POLICIES`).
+    policy : str, optional
+        A mean field policy name (:data:`beamswarm.policy.POLICIES`); default
+        :func:`beamswarm.policy.default_policy`, the limit equilibrium (``mfg-feedback`` under
+        common noise, else ``mfg``).
     n_agents : iterable of int or str
         Agent counts, e.g. ``[2, 5, 10]`` or ``"2,5,10"``.
     replicates : int
@@ -184,8 +186,9 @@ def sweep(model, policy="mfg", *, n_agents, replicates, steps=None, seed=0, batc
     from ..defaults import simulation_steps
 
     plan = SweepPlan.make(agents=n_agents, replicates=replicates, steps=simulation_steps(steps), seed=seed,
-                          policy=policy, batch_size=batch_size, n_states=model.n)
-    pol = resolve_policy(model, policy)
+                          policy=default_policy(model) if policy is None else policy, batch_size=batch_size,
+                          n_states=model.n)
+    pol = resolve_policy(model, plan.policy)
     exact = ExactColumns(model, pol, plan.steps)
     done = {}
     with progress_bar(len(plan.units()), progress) as bar:

@@ -250,7 +250,7 @@ def _batch_meta(plan: SweepPlan, fingerprint: str, N: int, b: int) -> dict:
             "replicates": plan.batch_replicates(b), "steps": plan.steps}
 
 
-def run_sweep(model, *, n_agents, replicates, out, policy="mfg", steps=None, seed=0, batch_size=None, threads=1,
+def run_sweep(model, *, n_agents, replicates, out, policy=None, steps=None, seed=0, batch_size=None, threads=1,
               scenario_text=None, scenario_path=None, progress=None, executor=None, client=None, retries=0,
               _after_batch=None, _delay=None):
     """Run (or resume) an N-sweep into the folder ``out``; returns its :class:`SweepResult`.
@@ -263,13 +263,14 @@ def run_sweep(model, *, n_agents, replicates, out, policy="mfg", steps=None, see
     record where the model came from. Every setting is validated before anything is created.
     """
     from ..defaults import simulation_steps
-    from ..policy import resolve_policy
+    from ..policy import default_policy, resolve_policy
 
     plan = SweepPlan.make(agents=n_agents, replicates=replicates, steps=simulation_steps(steps), seed=seed,
-                          policy=policy, batch_size=batch_size, n_states=model.n)
+                          policy=default_policy(model) if policy is None else policy, batch_size=batch_size,
+                          n_states=model.n)
     if plan.seed < 0:
         raise SweepError(f"seed: expected a non-negative integer, got {plan.seed}")
-    pol = resolve_policy(model, policy)
+    pol = resolve_policy(model, plan.policy)
     fingerprint = model_fingerprint(model)
     manifest = {"format": FORMAT, "model_sha256": fingerprint, "scenario": None if scenario_path is None else
                 str(scenario_path), **{k: v for k, v in asdict(plan).items()}}
