@@ -311,3 +311,34 @@ def plot_levels_and_differences(times, levels, differences, *, ylabel, differenc
     axd.grid(alpha=0.3)
     fig.tight_layout()
     return fig
+
+
+def plot_link_report(report, axes=None, *, level=0.95):
+    """Link metrics over time: Monte Carlo means with ``level`` error bars against the exact values.
+
+    One panel per metric of a :class:`~beamswarm.link.LinkReport` (its ``metrics`` and their
+    ``descriptions``); returns the figure.
+    """
+    from .stats import z_quantile
+
+    plt = _plt()
+    if axes is None:
+        fig, axes = plt.subplots(2, 3, figsize=(12, 6.5), sharex=True)
+    axes = np.asarray(axes).reshape(-1)
+    fig = axes[0].figure
+    z = z_quantile(level)
+    t = report.times
+    for ax, m in zip(axes, report.metrics):
+        est = report.mc[m]
+        ax.errorbar(t, est.value, yerr=z * est.stderr, fmt="o", ms=3, lw=1, capsize=2,
+                    label=f"Monte Carlo, {level:.0%} bars")
+        ax.plot(t, report.exact[m], "-", lw=1.2, label=f"exact (Euler, K={report.steps})")
+        ax.set_title(f"{m}: {report.descriptions[m]}", fontsize=9)
+        ax.grid(alpha=0.3)
+    for ax in axes[-3:]:
+        ax.set_xlabel("time t [s]")
+    axes[0].legend(fontsize=7)
+    fig.suptitle(f"{report.name}: policy {report.policy}, N = {report.n_agents}, R = {report.replicates}, "
+                 f"tau = {report.tau:g}, snr = {report.snr_db:g} dB", fontsize=10)
+    fig.tight_layout()
+    return fig

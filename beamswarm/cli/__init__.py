@@ -12,11 +12,12 @@ import sys
 
 from ..errors import BeamswarmError
 from . import bench as _bench
+from . import link as _link
 from . import simulate as _simulate
 from . import solve as _solve
 from . import sweep as _sweep
 
-_COMMANDS = [_solve, _simulate, _sweep, _bench]
+_COMMANDS = [_solve, _simulate, _sweep, _bench, _link]
 
 
 def build_parser() -> argparse.ArgumentParser:

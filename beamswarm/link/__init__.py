@@ -22,6 +22,20 @@ Studies
     :func:`link_study`, :class:`LinkStudy` (several policies on the same random numbers, with
     pathwise differences of :data:`POLICY_PAIRS`), :data:`STUDY_QUANTITIES`, :data:`MIN_EVENTS`,
     :class:`JointCheck` (Bonferroni z-test), :class:`PairVerdict`, :data:`WORSE_IF_LARGER`.
+Transmission (bit-error rate, capacity)
+    :func:`snr_from_db`, :func:`ook_bit_error_rate` (``Q(h sqrt(snr))``), :func:`shannon_capacity`
+    (``log2(1 + snr h^2)``), :func:`bit_error_rate`, :func:`ergodic_capacity`,
+    :func:`transmission_metrics` (exact ``E g(h) = g(1) - int_0^1 g'(s) P(h < s) ds``),
+    :class:`PowerExpectation`.
+Two-way links
+    :class:`PairLaw`, :func:`pair_law` (joint law of ``(theta^k, theta^j)``),
+    :func:`deviation_pair_cov` (``-Y/(N-2)``), :func:`received_power_factors` (eq. 2a),
+    :func:`pair_power_factor`, :func:`link_up`, :func:`link_up_probability`,
+    :class:`LinkUpProbability`.
+Link report (Monte Carlo beside exact, over time and averaged)
+    :func:`link_report`, :class:`LinkReport`, :class:`LinkCheck`, :data:`LINK_METRICS`,
+    :data:`METRIC_DESCRIPTIONS`, :func:`monte_carlo_states`, :func:`monte_carlo_link_metrics`,
+    :func:`exact_link_metric_paths`, :func:`save_steps_of`.
 Statistics
     :class:`Estimate`, :func:`mean_estimate`, :func:`rms_estimate`, :func:`z_score`,
     :func:`two_sided_p_value` (delta method on per-replicate values); over time
@@ -35,6 +49,12 @@ from ._metrics import (LinkMetrics, OutageProbability, exact_outage, link_metric
                        outage_probability, outage_threshold, power_factor, quadratic_tail, time_average)
 from ._montecarlo import (LINK_PATHS, LINK_QUANTITIES, exact_link_paths, exact_link_values, monte_carlo_link_paths,
                           monte_carlo_link_values, outage_fraction)
+from ._pair import (LinkUpProbability, PairLaw, deviation_pair_cov, link_up, link_up_probability, pair_law,
+                    pair_power_factor, received_power_factors)
+from ._report import (LINK_METRICS, METRIC_DESCRIPTIONS, LinkCheck, LinkReport, exact_link_metric_paths, link_report,
+                      monte_carlo_link_metrics, monte_carlo_states, save_steps_of)
+from ._transmission import (PowerExpectation, bit_error_rate, ergodic_capacity, ook_bit_error_rate, shannon_capacity,
+                            snr_from_db, transmission_metrics)
 from ._study import (MIN_EVENTS, POLICY_PAIRS, STUDY_QUANTITIES, WORSE_IF_LARGER, JointCheck, LinkStudy, PairVerdict,
                      link_study)
 
@@ -46,6 +66,12 @@ __all__ = [
     "LINK_PATHS", "monte_carlo_link_paths", "exact_link_paths",
     "STUDY_QUANTITIES", "POLICY_PAIRS", "MIN_EVENTS", "WORSE_IF_LARGER", "LinkStudy", "link_study", "JointCheck",
     "PairVerdict",
+    "snr_from_db", "ook_bit_error_rate", "shannon_capacity", "PowerExpectation", "bit_error_rate", "ergodic_capacity",
+    "transmission_metrics",
+    "PairLaw", "pair_law", "deviation_pair_cov", "received_power_factors", "pair_power_factor", "link_up",
+    "link_up_probability", "LinkUpProbability",
+    "LINK_METRICS", "METRIC_DESCRIPTIONS", "LinkCheck", "LinkReport", "link_report", "monte_carlo_states",
+    "monte_carlo_link_metrics", "exact_link_metric_paths", "save_steps_of",
     "Estimate", "mean_estimate", "rms_estimate", "z_score", "two_sided_p_value",
     "PathEstimate", "mean_path_estimate", "rms_path_estimate",
 ]
