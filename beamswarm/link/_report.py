@@ -344,7 +344,7 @@ class LinkReport:
             "scenario": self.name, "policy": self.policy, "n_agents": self.n_agents, "replicates": self.replicates,
             "steps": self.steps, "dt": self.dt, "seed": self.seed, "divergence": self.divergence, "tau": self.tau,
             "threshold": self.threshold, "snr_db": self.snr_db, "snr": self.snr,
-            "save_times": self.times, "methods": dict(self.methods),
+            "save_times": self.times.tolist(), "methods": dict(self.methods),
             "checks": [{"quantity": c.quantity, "description": METRIC_DESCRIPTIONS[c.quantity.rsplit("_", 1)[0]],
                         "mc": c.value, "mc_stderr": c.stderr, "exact": c.exact, "exact_abserr": c.abserr, "z": c.z,
                         "p_value": c.p_value, "tested": c.tested} for c in self.checks],
