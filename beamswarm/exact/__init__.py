@@ -8,6 +8,8 @@
 - :func:`gaussian_attenuation`: ``E exp(-a|theta|^2)`` for a Gaussian ``theta``.
 - :func:`offset_error`: the exact RMS error of the deterministic offset of ``mfg`` or
   ``mfc`` against the measured mean, ``R^{-1}B'K_t (xbar^{-0}_t - eta_t)``.
+- :func:`graph_exact_cost`, :func:`graph_exploitability`: the same on an interaction graph
+  (per-agent costs, best responses; docs/networks.md).
 - :func:`social_optimum`, :func:`price_of_anarchy`: the cooperative optimum at finite N
   and ``PoA_N = J^N(policy) / J^N_soc``.
 
@@ -18,10 +20,13 @@ from .best_response import BestResponse, best_response, exploitability
 from .moments import METHODS, ExactCost, exact_cost, gaussian_attenuation
 from .policy_offsets import OffsetError, offset_error
 from .social import SocialOptimum, price_of_anarchy, social_optimum
+from .graph import GraphBestResponse, GraphExactCost, GraphExploitability, graph_best_response, graph_exact_cost, graph_exploitability  # noqa: E501
 
 __all__ = [
     "METHODS", "ExactCost", "exact_cost", "gaussian_attenuation",
     "BestResponse", "best_response", "exploitability",
     "OffsetError", "offset_error",
     "SocialOptimum", "social_optimum", "price_of_anarchy",
+    "GraphExactCost", "graph_exact_cost", "GraphBestResponse", "graph_best_response", "GraphExploitability",
+    "graph_exploitability",
 ]
