@@ -1,6 +1,7 @@
 """Model description and scenario loading."""
 
 from ._model import LQModel
+from .timevar import Schedule, TimeVaryingLQModel
 from .optical import LosBlock, PointingBlock, QuadraticCost, noise_loading, optical_beam_model
 from .scenario import Scenario, load_scenario
 
@@ -13,4 +14,6 @@ __all__ = [
     "noise_loading",
     "Scenario",
     "load_scenario",
+    "Schedule",
+    "TimeVaryingLQModel",
 ]

@@ -1,0 +1,179 @@
+"""Time-varying coefficients of the LQ model (phase 2, model layer only).
+
+A coefficient that varies in time is a :class:`Schedule`: values of the field's shape at
+breakpoints ``0 = t_0 < t_1 < ... < t_b``, interpolated ``"linear"`` (constant beyond the last
+breakpoint) or ``"previous"`` (right-continuous steps: the value of the last breakpoint
+``<= t``). In a scenario it is written as a table, e.g.
+``A = { t = [0.0, 0.5, 1.0], values = [0.5, 2.0, 0.5], interpolation = "linear" }``; in Python
+from a table (:meth:`Schedule.from_table`), from samples on a grid or from a callable of ``t``
+sampled on a grid (:meth:`Schedule.from_callable`, linear in between).
+
+Validation is that of a constant at every breakpoint (symmetric, positive semidefinite,
+``R`` positive definite). That suffices for all times: a linear interpolation is a convex
+combination of two breakpoint values, and the symmetric positive semidefinite (definite)
+matrices form a convex cone; a step function takes only breakpoint values.
+
+:class:`TimeVaryingLQModel` is an :class:`~beamswarm.model.LQModel` (the values at ``t = 0``,
+which carry the sizes, the shared-state structure and the names) with schedules for some
+fields; :meth:`TimeVaryingLQModel.at` gives the validated constant model frozen at one time.
+Solvers, exact theory and engine do not accept it yet.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import ModelError
+from ._model import LQModel, _check_pd, _check_psd
+
+INTERPOLATIONS = ("linear", "previous")
+#: The fields that may vary in time, and what each must be at every breakpoint.
+TIME_VARYING_FIELDS = {"A": None, "B": None, "Gamma": None, "D": None, "D0": None, "Q": "psd", "Qbar": "psd",
+                       "Q_T": "psd", "Qbar_T": "psd", "R": "pd", "S": None, "S_T": None, "C": None}
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """A matrix-valued function of time given at breakpoints.
+
+    Attributes
+    ----------
+    times : ndarray (b,)
+        Strictly increasing, ``times[0] = 0``.
+    values : ndarray (b, r, c)
+    interpolation : str
+        ``"linear"`` or ``"previous"``.
+    """
+
+    times: np.ndarray
+    values: np.ndarray = field(repr=False)
+    interpolation: str = "linear"
+
+    def __post_init__(self):
+        t = np.asarray(self.times, dtype=float).reshape(-1)
+        v = np.asarray(self.values, dtype=float)
+        if self.interpolation not in INTERPOLATIONS:
+            raise ModelError(f"interpolation: expected one of {', '.join(INTERPOLATIONS)}, got {self.interpolation!r}")
+        if t.size < 1 or not np.all(np.isfinite(t)) or t[0] != 0.0 or np.any(np.diff(t) <= 0.0):
+            raise ModelError(f"t: expected strictly increasing finite breakpoints starting at 0, got {t.tolist()}")
+        if v.ndim == 1:
+            v = v.reshape(-1, 1, 1)
+        if v.ndim != 3 or v.shape[0] != t.size:
+            raise ModelError(f"values: expected {t.size} numbers or matrices (one per breakpoint), got shape {v.shape}")
+        if not np.all(np.isfinite(v)):
+            raise ModelError("values: all entries must be finite")
+        for arr in (t, v):
+            arr.setflags(write=False)
+        object.__setattr__(self, "times", t)
+        object.__setattr__(self, "values", v)
+
+    @property
+    def shape(self) -> tuple:
+        return tuple(self.values.shape[1:])
+
+    def __call__(self, t):
+        """Values at times ``t``: ``(r, c)`` for a scalar ``t``, ``(nt, r, c)`` for an array."""
+        ts = np.asarray(t, dtype=float)
+        flat = np.atleast_1d(ts)
+        if self.interpolation == "previous":
+            idx = np.clip(np.searchsorted(self.times, flat, side="right") - 1, 0, self.times.size - 1)
+            out = self.values[idx]
+        else:
+            v = self.values.reshape(self.times.size, -1)
+            out = np.stack([np.interp(flat, self.times, v[:, j]) for j in range(v.shape[1])], axis=-1)
+            out = out.reshape((flat.size,) + self.shape)
+        return out[0] if ts.ndim == 0 else out
+
+    @classmethod
+    def from_table(cls, table: dict) -> "Schedule":
+        """From ``{"t": [...], "values": [...], "interpolation": "linear"}`` (interpolation optional)."""
+        unknown = set(table) - {"t", "values", "interpolation"}
+        if unknown or not {"t", "values"} <= set(table):
+            raise ModelError(f"expected a table with keys t, values and optionally interpolation, got {sorted(table)}")
+        return cls(times=table["t"], values=table["values"], interpolation=table.get("interpolation", "linear"))
+
+    @classmethod
+    def from_callable(cls, f, grid) -> "Schedule":
+        """Samples ``f(t)`` on ``grid`` (starting at 0), linear in between."""
+        grid = np.asarray(grid, dtype=float).reshape(-1)
+        return cls(times=grid, values=np.array([np.asarray(f(t), dtype=float) for t in grid]),
+                   interpolation="linear")
+
+
+def check_schedule(name: str, schedule: Schedule, shape: tuple) -> None:
+    """The checks of the constant field ``name`` at every breakpoint (module docstring: convexity)."""
+    vals = schedule.values
+    if vals.shape[1:] != tuple(shape):
+        raise ModelError(f"field '{name}': values of shape {vals.shape[1:]}, expected {tuple(shape)}")
+    kind = TIME_VARYING_FIELDS[name]
+    for t, M in zip(schedule.times, vals):
+        try:
+            if kind == "psd":
+                _check_psd(name, M)
+            elif kind == "pd":
+                _check_pd(name, M)
+        except ModelError as exc:
+            raise ModelError(f"{exc} (at breakpoint t = {t:g})") from None
+
+
+@dataclass(frozen=True, repr=False)
+class TimeVaryingLQModel:
+    """An LQ model whose fields in :attr:`schedules` vary in time.
+
+    Parameters
+    ----------
+    base : LQModel
+        The model at ``t = 0`` (its fields in ``schedules`` are replaced by their value at 0).
+    schedules : dict of str to Schedule
+        Time-varying fields, keys among :data:`TIME_VARYING_FIELDS`.
+    """
+
+    base: LQModel
+    schedules: dict
+
+    def __post_init__(self):
+        if not isinstance(self.base, LQModel):
+            raise ModelError(f"base: expected an LQModel, got {type(self.base).__name__}")
+        unknown = set(self.schedules) - set(TIME_VARYING_FIELDS)
+        if unknown:
+            raise ModelError(f"schedules: fields {sorted(unknown)} cannot vary in time (only "
+                             f"{', '.join(TIME_VARYING_FIELDS)})")
+        scheds = {}
+        for name, s in self.schedules.items():
+            s = s if isinstance(s, Schedule) else Schedule.from_table(s)
+            check_schedule(name, s, getattr(self.base, name).shape)
+            scheds[name] = s
+        base = self.base.replace(**{name: s(0.0) for name, s in scheds.items()})
+        object.__setattr__(self, "base", base)
+        object.__setattr__(self, "schedules", scheds)
+        # the shared-state structure must hold at every breakpoint, not only at t = 0
+        for name, s in scheds.items():
+            for t in s.times:
+                self.at(float(t))
+
+    @property
+    def breakpoints(self) -> np.ndarray:
+        """All breakpoints of all schedules within ``[0, T]``, sorted."""
+        ts = np.unique(np.concatenate([s.times for s in self.schedules.values()] + [np.array([0.0])]))
+        return ts[ts <= self.base.T]
+
+    def at(self, t: float) -> LQModel:
+        """The constant model with every scheduled field frozen at time ``t`` (validated again)."""
+        return self.base.replace(**{name: s(float(t)) for name, s in self.schedules.items()})
+
+    def coefficient(self, name: str, t):
+        """Field ``name`` at times ``t`` (``(nt, r, c)`` for an array), scheduled or constant."""
+        if name in self.schedules:
+            return self.schedules[name](t)
+        value = getattr(self.base, name)
+        ts = np.asarray(t, dtype=float)
+        return value if ts.ndim == 0 else np.broadcast_to(value, (ts.size,) + value.shape)
+
+    def __repr__(self) -> str:
+        parts = ", ".join(f"{k}: {len(s.times)} breakpoints ({s.interpolation})" for k, s in self.schedules.items())
+        return f"TimeVaryingLQModel(name={self.base.name!r}, n={self.base.n}, m={self.base.m}, schedules={{{parts}}})"
+
+
+__all__ = ["Schedule", "TimeVaryingLQModel", "check_schedule", "INTERPOLATIONS", "TIME_VARYING_FIELDS"]
