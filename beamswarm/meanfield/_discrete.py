@@ -12,6 +12,11 @@ All three solve the same Crank-Nicolson (trapezoidal) discretization on the grid
 
 with ``eta_0 = x0`` and ``chi_K = M_T eta_K``; Newton also discretizes the Riccati
 equation for ``phi`` the same way and solves for all three at once.
+
+A time-varying model enters as its coefficients stacked on the grid
+(:func:`beamswarm.model.timevar.on_grid`): ``a_i, b_i, M_i`` and ``G_i`` are read at ``t_i``.
+(A coefficient that jumps, ``"previous"`` interpolation, costs the trapezoid rule one order in
+the interval of the jump.)
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ import scipy.sparse.linalg as spla
 from ..errors import SolverError
 from . import _equations as eq
 from . import _kernels
+from ..model.timevar import point
 
 #: Status codes of the iterative methods (see :mod:`beamswarm.meanfield.solve`).
 STATUS_CONVERGED = 0
@@ -50,7 +56,7 @@ def fb_residual(model, concept, h, phi, eta, chi) -> float:
     aeta = np.einsum("kij,kj->ki", a, eta)
     bchi = np.einsum("kij,kj->ki", b, chi)
     Meta = np.einsum("kij,kj->ki", M, eta)
-    Gchi = chi @ G.T
+    Gchi = eq.apply(G, chi)
     r_eta = (eta[1:] - eta[:-1]) / h - 0.5 * (aeta[:-1] + aeta[1:]) + 0.5 * (Gchi[:-1] + Gchi[1:])
     r_chi = (chi[1:] - chi[:-1]) / h + 0.5 * (bchi[:-1] + bchi[1:]) + 0.5 * (Meta[:-1] + Meta[1:])
     r0 = eta[0] - model.x0
@@ -85,6 +91,7 @@ def fb_matrix(model, concept, h, phi, coefficients=None):
     Kp1 = phi.shape[0]
     a, b, M = coefficient_stacks(model, concept, phi) if coefficients is None else coefficients
     G = model.G
+    G_at = (lambda i: G) if G.ndim == 2 else (lambda i: G[i])
     I = np.eye(n)
     rows, cols, vals = [], [], []
 
@@ -106,8 +113,8 @@ def fb_matrix(model, concept, h, phi, coefficients=None):
         r_chi = i * node + n            # backward equation for interval i
         put(r_eta, e_j, I / h - 0.5 * a[i + 1])
         put(r_eta, e_i, -I / h - 0.5 * a[i])
-        put(r_eta, c_i, 0.5 * G)
-        put(r_eta, c_j, 0.5 * G)
+        put(r_eta, c_i, 0.5 * G_at(i))
+        put(r_eta, c_j, 0.5 * G_at(i + 1))
         put(r_chi, c_j, I / h + 0.5 * b[i + 1])
         put(r_chi, c_i, -I / h + 0.5 * b[i])
         put(r_chi, e_i, 0.5 * M[i])
@@ -151,7 +158,7 @@ def _sweeps(model, concept, h, phi):
 
     def forward(chi):
         eta = np.empty((Kp1, n))
-        _kernels.forward_sweep(inv_f, exp_f, np.ascontiguousarray(0.5 * h * (chi @ G.T)), model.x0, eta)
+        _kernels.forward_sweep(inv_f, exp_f, np.ascontiguousarray(0.5 * h * eq.apply(G, chi)), model.x0, eta)
         return eta
 
     def backward(eta):
@@ -254,7 +261,7 @@ def riccati_initial_guess(model, K):
     phi = np.empty((K + 1, model.n, model.n))
     phi[-1] = eq.riccati_terminal(model)
     for i in range(K - 1, -1, -1):
-        phi[i] = phi[i + 1] + h * eq.riccati_rhs(model, phi[i + 1])
+        phi[i] = phi[i + 1] + h * eq.riccati_rhs(point(model, i + 1), phi[i + 1])
         if not np.all(np.isfinite(phi[i])) or np.max(np.abs(phi[i])) > 1e12:
             raise SolverError(f"Riccati equation blew up near t={i * h:.6g} on the grid (no solution on [0, T])")
     return phi
@@ -282,7 +289,7 @@ def solve_newton(model, concept, h, K, *, tol=1e-12, max_iterations=50):
     In = np.eye(nn)
     MT = eq.fb_terminal(model, concept)
     phiT = eq.riccati_terminal(model)
-    base_df = _kron(A.T, I) + _kron(I, A.T)
+    base_df = _kron(eq._t(A), I) + _kron(I, eq._t(A))
 
     def unpack(z):
         zz = z.reshape(Kp1, node)
@@ -295,7 +302,7 @@ def solve_newton(model, concept, h, K, *, tol=1e-12, max_iterations=50):
         aeta = np.einsum("kij,kj->ki", a, eta)
         bchi = np.einsum("kij,kj->ki", b, chi)
         Meta = np.einsum("kij,kj->ki", M, eta)
-        Gchi = chi @ G.T
+        Gchi = eq.apply(G, chi)
         F = np.zeros((Kp1, node))
         # node i rows: [phi-eq of interval i | eta-eq of interval i-1 (eta_0 at i=0) | chi-eq of interval i]
         F[:-1, :nn] = ((phi[1:] - phi[:-1]) / h + 0.5 * (f[:-1] + f[1:])).reshape(K, nn)
@@ -313,11 +320,11 @@ def solve_newton(model, concept, h, K, *, tol=1e-12, max_iterations=50):
         # d riccati_rhs / d phi = kron(A',I) + kron(I,A') - kron(I,(G phi)') - kron(phi G, I)
         df = base_df - _kron(Ib, np.swapaxes(G @ phi, -1, -2)) - _kron(phi @ G, Ib)
         d_aeta = -G @ _rowvec_map(eta)                      # d(a eta)/dphi = -G delta eta
-        d_bchi = -_rowvec_map(chi @ G.T)                    # d(b chi)/dphi = -delta G chi
+        d_bchi = -_rowvec_map(eq.apply(G, chi))                   # d(b chi)/dphi = -delta G chi
         if concept == "mfg":
-            d_Meta = _rowvec_map(eta @ Gam.T)               # d(M eta) = delta Gamma eta
+            d_Meta = _rowvec_map(eq.apply(Gam, eta))        # d(M eta) = delta Gamma eta
         else:
-            d_Meta = Gam.T @ _rowvec_map(eta) + _rowvec_map(eta @ Gam.T)
+            d_Meta = eq._t(Gam) @ _rowvec_map(eta) + _rowvec_map(eq.apply(Gam, eta))
         i = np.arange(K)
         p0, e0, c0 = i * node, i * node + nn, i * node + nn + n
         p1, e1, c1 = p0 + node, e0 + node, c0 + node
@@ -332,8 +339,8 @@ def solve_newton(model, concept, h, K, *, tol=1e-12, max_iterations=50):
         coo.put(c0, p1, 0.5 * (d_bchi[1:] + d_Meta[1:]))
         coo.put(e1, e1, I / h - 0.5 * a[1:])
         coo.put(e1, e0, -I / h - 0.5 * a[:-1])
-        coo.put(e1, c0, np.broadcast_to(0.5 * G, (K, n, n)))
-        coo.put(e1, c1, np.broadcast_to(0.5 * G, (K, n, n)))
+        coo.put(e1, c0, np.broadcast_to(0.5 * G, (K, n, n)) if G.ndim == 2 else 0.5 * G[:-1])
+        coo.put(e1, c1, np.broadcast_to(0.5 * G, (K, n, n)) if G.ndim == 2 else 0.5 * G[1:])
         coo.put(e1, p0, -0.5 * d_aeta[:-1])
         coo.put(e1, p1, -0.5 * d_aeta[1:])
         last = K * node

@@ -30,10 +30,25 @@ import numpy as np
 CONCEPTS = ("mfg", "mfc")
 
 
+def _t(X):
+    """Transpose of a matrix or of each matrix of a stack (for 2-D, the same view as ``X.T``).
+
+    Every function here takes either a model (constant coefficients) or the coefficients of a
+    time-varying model stacked over a grid (:func:`beamswarm.model.timevar.on_grid`), whose
+    fields are ``(K+1, r, c)`` stacks: the formulas broadcast over the leading axis.
+    """
+    return np.swapaxes(X, -1, -2)
+
+
+def apply(M, v):
+    """``M v`` for a stack of vectors ``v`` (K+1, c): ``v @ M'`` for one matrix, row by row for a stack."""
+    return v @ M.T if M.ndim == 2 else np.einsum("kij,kj->ki", M, v)
+
+
 def riccati_rhs(model, phi: np.ndarray) -> np.ndarray:
     """``-dphi/dt = A'phi + phi A - phi G phi + Q + Qbar`` (right side; ``phi`` may be a stack)."""
     A = model.A
-    return A.T @ phi + phi @ A - phi @ model.G @ phi + model.Q + model.Qbar
+    return _t(A) @ phi + phi @ A - phi @ model.G @ phi + model.Q + model.Qbar
 
 
 def riccati_terminal(model) -> np.ndarray:
@@ -48,13 +63,13 @@ def mean_riccati_rhs(model, Pi: np.ndarray) -> np.ndarray:
     """
     F = model.A + model.Gamma
     I = np.eye(model.n)
-    Qm = model.Q + (I - model.S).T @ model.Qbar @ (I - model.S)
-    return F.T @ Pi + Pi @ F - Pi @ model.G @ Pi + Qm
+    Qm = model.Q + _t(I - model.S) @ model.Qbar @ (I - model.S)
+    return _t(F) @ Pi + Pi @ F - Pi @ model.G @ Pi + Qm
 
 
 def mean_riccati_terminal(model) -> np.ndarray:
     I = np.eye(model.n)
-    return model.Q_T + (I - model.S_T).T @ model.Qbar_T @ (I - model.S_T)
+    return model.Q_T + _t(I - model.S_T) @ model.Qbar_T @ (I - model.S_T)
 
 
 def fb_coefficients(model, concept: str, phi: np.ndarray):
@@ -66,7 +81,7 @@ def fb_coefficients(model, concept: str, phi: np.ndarray):
         M = phi @ Gam - Qb @ S
     elif concept == "mfc":
         b = np.swapaxes(A + Gam - G @ phi, -1, -2)
-        M = Gam.T @ phi + phi @ Gam + S.T @ Qb @ S - Qb @ S - S.T @ Qb
+        M = _t(Gam) @ phi + phi @ Gam + _t(S) @ Qb @ S - Qb @ S - _t(S) @ Qb
     else:
         raise ValueError(f"concept must be one of {CONCEPTS}, got {concept!r}")
     return a, b, M
@@ -78,7 +93,7 @@ def fb_terminal(model, concept: str) -> np.ndarray:
     if concept == "mfg":
         return -QbT @ ST
     if concept == "mfc":
-        return ST.T @ QbT @ ST - QbT @ ST - ST.T @ QbT
+        return _t(ST) @ QbT @ ST - QbT @ ST - _t(ST) @ QbT
     raise ValueError(f"concept must be one of {CONCEPTS}, got {concept!r}")
 
 
@@ -95,12 +110,12 @@ def zeta_rate_mfg(model, phi, eta, chi) -> float:
     ``tr(rho phi)`` term is kept apart (it is the idiosyncratic-noise cost).
     """
     S, Qb = model.S, model.Qbar
-    return -0.5 * chi @ model.G @ chi + chi @ model.Gamma @ eta + 0.5 * eta @ S.T @ Qb @ S @ eta
+    return -0.5 * chi @ model.G @ chi + chi @ model.Gamma @ eta + 0.5 * eta @ _t(S) @ Qb @ S @ eta
 
 
 def zeta_terminal_mfg(model, eta_T) -> float:
     ST = model.S_T
-    return 0.5 * eta_T @ ST.T @ model.Qbar_T @ ST @ eta_T
+    return 0.5 * eta_T @ _t(ST) @ model.Qbar_T @ ST @ eta_T
 
 
 def mean_part_payoff(model, concept: str, phi0, chi0, zeta0_det: float) -> float:

@@ -68,6 +68,7 @@ from scipy.integrate import trapezoid
 
 from .. import defaults
 from ..errors import SolverError
+from ..model.timevar import frozen, is_time_varying, on_grid, point
 from ..tables import LongTable
 from . import _discrete
 from . import _equations as eq
@@ -128,7 +129,12 @@ class MeanFieldSolution:
         return self.times.size - 1
 
     def gains(self, model):
-        """``(Kx, k)`` with ``u = -Kx x - k``: ``Kx = R^{-1}B' phi``, ``k = R^{-1}B' chi``."""
+        """``(Kx, k)`` with ``u = -Kx x - k``: ``Kx = R^{-1}B' phi``, ``k = R^{-1}B' chi`` (``R, B``
+        at the grid times when they vary)."""
+        if is_time_varying(model):
+            c = on_grid(model, self.times)
+            RB = np.linalg.solve(c.R, np.swapaxes(c.B, -1, -2))
+            return RB @ self.phi, np.einsum("kij,kj->ki", RB, self.chi)
         RB = np.linalg.solve(model.R, model.B.T)
         return RB @ self.phi, self.chi @ RB.T
 
@@ -202,11 +208,15 @@ class SolverMethod:
 
 
 def _payoff(model, concept, times, phi, eta, chi, common):
-    """Payoff parts by the trapezoid rule on the grid (consistent with Crank-Nicolson)."""
-    idio = 0.5 * np.sum(phi[0] * model.Sigma0) + trapezoid(np.einsum("ij,kji->k", model.rho, phi), times)
+    """Payoff parts by the trapezoid rule on the grid (consistent with Crank-Nicolson); a
+    time-varying model's ``rho(t) = 1/2 DD'(t)`` and rates are read at the grid points, its
+    terminal weights at ``T``."""
+    c = on_grid(model, times)
+    rho_phi = np.einsum("ij,kji->k", c.rho, phi) if c.rho.ndim == 2 else np.einsum("kij,kji->k", c.rho, phi)
+    idio = 0.5 * np.sum(phi[0] * model.Sigma0) + trapezoid(rho_phi, times)
     if concept == "mfg":
-        rate = np.array([eq.zeta_rate_mfg(model, p, e, c) for p, e, c in zip(phi, eta, chi)])
-        zeta0 = eq.zeta_terminal_mfg(model, eta[-1]) + trapezoid(rate, times)
+        rate = np.array([eq.zeta_rate_mfg(point(c, i), p, e, x) for i, (p, e, x) in enumerate(zip(phi, eta, chi))])
+        zeta0 = eq.zeta_terminal_mfg(frozen(model, model.T), eta[-1]) + trapezoid(rate, times)
     else:
         zeta0 = 0.0
     mean = eq.mean_part_payoff(model, concept, phi[0], chi[0], zeta0)
@@ -222,14 +232,19 @@ def _simpson_residual(model, concept, sol, times):
     mid = 0.5 * (times[:-1] + times[1:])
     h = times[1] - times[0]
     err = 0.0
+    c = (lambda t: on_grid(model, t)) if is_time_varying(model) else (lambda t: model)
     for name, y_of, f_of in (
-        ("eta", sol.eta, lambda t: np.einsum("kij,kj->ki", _fb_a(model, concept, sol.phi(t)), sol.eta(t)) - sol.chi(t) @ model.G.T),
-        ("chi", sol.chi, lambda t: -(np.einsum("kij,kj->ki", _fb_b(model, concept, sol.phi(t)), sol.chi(t))
-                                     + np.einsum("kij,kj->ki", _fb_M(model, concept, sol.phi(t)), sol.eta(t)))),
-        ("phi", sol.phi, lambda t: -eq.riccati_rhs(model, sol.phi(t))),
+        ("eta", sol.eta, lambda t: np.einsum("kij,kj->ki", _fb_a(c(t), concept, sol.phi(t)), sol.eta(t))
+         - eq.apply(c(t).G, sol.chi(t))),
+        ("chi", sol.chi, lambda t: -(np.einsum("kij,kj->ki", _fb_b(c(t), concept, sol.phi(t)), sol.chi(t))
+                                     + np.einsum("kij,kj->ki", _fb_M(c(t), concept, sol.phi(t)), sol.eta(t)))),
+        ("phi", sol.phi, lambda t: -eq.riccati_rhs(c(t), sol.phi(t))),
     ):
         y = y_of(times)
-        f0, fm, f1 = f_of(times[:-1]), f_of(mid), f_of(times[1:])
+        # a time-varying model's rates are read inside each interval (a jump at a grid point
+        # belongs to the interval it starts)
+        ends = np.nextafter(times[1:], times[:-1]) if is_time_varying(model) else times[1:]
+        f0, fm, f1 = f_of(times[:-1]), f_of(mid), f_of(ends)
         r = y[1:] - y[:-1] - h / 6.0 * (f0 + 4 * fm + f1)
         scale = (1.0 + np.max(np.abs(y))) * h * (1.0 + np.max(np.abs(f0)) / (1.0 + np.max(np.abs(y))))
         err = max(err, float(np.max(np.abs(r)) / scale))
@@ -266,7 +281,8 @@ def _grid_output(model, concept, times, reference, phi, eta, chi, it_info, resid
     return MethodOutput(
         phi=phi, eta=eta, chi=chi, J_parts=_payoff(model, concept, times, phi, eta, chi, reference.common),
         iterations=int(it_info["iterations"]), differences=np.asarray(it_info["differences"]),
-        residual=float(residual if residual is not None else _discrete.fb_residual(model, concept, h, phi, eta, chi)),
+        residual=float(residual if residual is not None
+                       else _discrete.fb_residual(on_grid(model, times), concept, h, phi, eta, chi)),
         status=int(it_info["status"]), message=str(it_info["message"]), info=extra,
     )
 
@@ -275,7 +291,7 @@ def _fixed_point(model, concept, times, reference, *, damping, tol, max_iteratio
     """Damped Picard iteration (:func:`beamswarm.meanfield._discrete.solve_fixed_point`) given ``phi``."""
     h = times[1] - times[0]
     phi = reference.phi(times)
-    eta, chi, it_info = _discrete.solve_fixed_point(model, concept, h, phi, damping=damping, tol=tol,
+    eta, chi, it_info = _discrete.solve_fixed_point(on_grid(model, times), concept, h, phi, damping=damping, tol=tol,
                                                     max_iterations=max_iterations)
     return _grid_output(model, concept, times, reference, phi, eta, chi, it_info, None)
 
@@ -284,8 +300,9 @@ def _newton(model, concept, times, reference, *, tol, max_iterations):
     """Newton on the whole discrete system (:func:`beamswarm.meanfield._discrete.solve_newton`)."""
     K = times.size - 1
     h = times[1] - times[0]
-    phi, eta, chi, it_info = _discrete.solve_newton(model, concept, h, K, tol=tol, max_iterations=max_iterations)
-    residual = max(_discrete.fb_residual(model, concept, h, phi, eta, chi), _discrete.riccati_residual(model, h, phi))
+    c = on_grid(model, times)
+    phi, eta, chi, it_info = _discrete.solve_newton(c, concept, h, K, tol=tol, max_iterations=max_iterations)
+    residual = max(_discrete.fb_residual(c, concept, h, phi, eta, chi), _discrete.riccati_residual(c, h, phi))
     return _grid_output(model, concept, times, reference, phi, eta, chi, it_info, residual)
 
 
@@ -293,7 +310,7 @@ def _direct(model, concept, times, reference):
     """One sparse LU solve of the discrete FB system given ``phi``."""
     h = times[1] - times[0]
     phi = reference.phi(times)
-    eta, chi, it_info = _discrete.solve_direct(model, concept, h, phi)
+    eta, chi, it_info = _discrete.solve_direct(on_grid(model, times), concept, h, phi)
     return _grid_output(model, concept, times, reference, phi, eta, chi, it_info, None)
 
 
@@ -322,7 +339,10 @@ def solve(model, *, concept: str, method: str = "decoupling", steps: int | None 
 
     Parameters
     ----------
-    model : LQModel
+    model : LQModel or TimeVaryingLQModel
+        A time-varying model is read at each method's own times: inside the right-hand side
+        (``decoupling``, integrated piecewise between breakpoints) or at the grid points
+        (Crank-Nicolson methods); terminal weights at ``T``.
     concept : {"mfg", "mfc"}
     method : str
         A name in :data:`METHODS` (registry :data:`SOLVERS`).

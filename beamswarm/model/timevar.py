@@ -16,7 +16,15 @@ matrices form a convex cone; a step function takes only breakpoint values.
 :class:`TimeVaryingLQModel` is an :class:`~beamswarm.model.LQModel` (the values at ``t = 0``,
 which carry the sizes, the shared-state structure and the names) with schedules for some
 fields; :meth:`TimeVaryingLQModel.at` gives the validated constant model frozen at one time.
-Solvers, exact theory and engine do not accept it yet.
+All four mean field solvers, the exact finite-N theory (continuous and Euler), best responses
+and the engine accept it (docs/timevar.md): continuous-time solvers evaluate the coefficients
+at the integrator's own times (integrating piecewise between breakpoints), grid methods at
+their grid points, Euler schemes at the left point ``t_i`` of each step. The terminal weights
+``Q_T, Qbar_T, S_T`` are read at ``T``.
+
+Code that needs the coefficients at some times goes through :func:`frozen` (one time) or
+:func:`on_grid` (stacked over a grid); both return the constant :class:`LQModel` itself,
+unchanged, for a constant model, so that constant models keep their numbers bit for bit.
 """
 
 from __future__ import annotations
@@ -118,7 +126,12 @@ def check_schedule(name: str, schedule: Schedule, shape: tuple) -> None:
             raise ModelError(f"{exc} (at breakpoint t = {t:g})") from None
 
 
-@dataclass(frozen=True, repr=False)
+#: Attributes of a time-varying model that do not depend on time (read from ``base``).
+TIME_INVARIANT = ("n", "m", "q", "q0", "T", "x0", "Sigma0", "divergence", "shared", "name", "state_names")
+TERMINAL_FIELDS = ("Q_T", "Qbar_T", "S_T")
+
+
+@dataclass(frozen=True, repr=False, eq=False)
 class TimeVaryingLQModel:
     """An LQ model whose fields in :attr:`schedules` vary in time.
 
@@ -171,9 +184,124 @@ class TimeVaryingLQModel:
         ts = np.asarray(t, dtype=float)
         return value if ts.ndim == 0 else np.broadcast_to(value, (ts.size,) + value.shape)
 
+    def __getattr__(self, name):
+        # only reached for attributes the dataclass does not define
+        if name in TIME_INVARIANT:
+            return getattr(self.base, name)
+        if name in ("p",):
+            return self.base.C.shape[0]
+        if name == "has_common_noise":
+            s = self.schedules.get("D0")
+            return self.base.has_common_noise if s is None else bool(self.base.q0 and np.any(s.values))
+        if name in TIME_VARYING_FIELDS or name in ("G", "rho", "rho0"):
+            if name in TIME_VARYING_FIELDS and name not in self.schedules:
+                return getattr(self.base, name)
+            raise AttributeError(f"{name!r} of a time-varying model depends on time: use coefficient({name!r}, t), "
+                                 f"at(t), or beamswarm.model.timevar.frozen / on_grid")
+        raise AttributeError(name)
+
+    def replace(self, **changes) -> "TimeVaryingLQModel":
+        """A copy with some constant fields of the base changed (schedules kept)."""
+        return TimeVaryingLQModel(self.base.replace(**changes), dict(self.schedules))
+
+    def frozen(self, t: float) -> LQModel:
+        """:meth:`at` without validating again (every value at ``t`` is valid by convexity, see the
+        module docstring); the terminal weights are read at ``T``. For right-hand sides."""
+        values = {f: getattr(self.base, f) for f in _FIELDS}
+        for name, s in self.schedules.items():
+            values[name] = s(self.base.T if name in TERMINAL_FIELDS else float(t))
+        return _unchecked(values)
+
+    def on_grid(self, times) -> "GridCoefficients":
+        """The coefficients stacked over ``times`` (see :class:`GridCoefficients`)."""
+        return GridCoefficients.build(self, times)
+
     def __repr__(self) -> str:
         parts = ", ".join(f"{k}: {len(s.times)} breakpoints ({s.interpolation})" for k, s in self.schedules.items())
         return f"TimeVaryingLQModel(name={self.base.name!r}, n={self.base.n}, m={self.base.m}, schedules={{{parts}}})"
 
 
-__all__ = ["Schedule", "TimeVaryingLQModel", "check_schedule", "INTERPOLATIONS", "TIME_VARYING_FIELDS"]
+
+
+_FIELDS = ("A", "B", "Gamma", "D", "D0", "Q", "Qbar", "Q_T", "Qbar_T", "R", "S", "S_T", "x0", "Sigma0", "T", "C",
+           "divergence", "shared", "name", "state_names")
+
+
+def _unchecked(values: dict) -> LQModel:
+    """An :class:`LQModel` from already validated values, without validating again."""
+    obj = object.__new__(LQModel)
+    for key, value in values.items():
+        object.__setattr__(obj, key, value)
+    return obj
+
+
+@dataclass(frozen=True, eq=False)
+class GridCoefficients:
+    """The coefficients of a time-varying model stacked over a grid ``times`` (nt,).
+
+    Every field of :data:`TIME_VARYING_FIELDS` except the terminal ones is an ``(nt, r, c)``
+    array (constants broadcast); ``Q_T, Qbar_T, S_T`` are their values at ``T``; ``G = B R^{-1}
+    B'``, ``rho = 1/2 DD'`` and ``rho0`` are stacked too. It stands in for the model in the
+    grid methods' equations, which are written for stacks (:mod:`beamswarm.meanfield._equations`);
+    :meth:`point` is the frozen model at ``times[i]``.
+    """
+
+    model: TimeVaryingLQModel
+    times: np.ndarray
+    stacks: dict
+
+    @classmethod
+    def build(cls, model: TimeVaryingLQModel, times) -> "GridCoefficients":
+        times = np.asarray(times, dtype=float).reshape(-1)
+        stacks = {}
+        for name in TIME_VARYING_FIELDS:
+            if name in TERMINAL_FIELDS:
+                stacks[name] = model.coefficient(name, model.T)
+            else:
+                stacks[name] = np.ascontiguousarray(model.coefficient(name, times))
+        B, R = stacks["B"], stacks["R"]
+        stacks["G"] = B @ np.linalg.solve(R, np.swapaxes(B, -1, -2))
+        stacks["rho"] = 0.5 * stacks["D"] @ np.swapaxes(stacks["D"], -1, -2)
+        stacks["rho0"] = 0.5 * stacks["D0"] @ np.swapaxes(stacks["D0"], -1, -2)
+        return cls(model=model, times=times, stacks=stacks)
+
+    def __getattr__(self, name):
+        stacks = self.__dict__.get("stacks", {})
+        if name in stacks:
+            return stacks[name]
+        return getattr(self.__dict__["model"], name)
+
+    def point(self, i: int) -> LQModel:
+        return self.model.frozen(float(self.times[i]))
+
+
+def is_time_varying(model) -> bool:
+    return isinstance(model, TimeVaryingLQModel)
+
+
+def frozen(model, t: float):
+    """The model's coefficients at time ``t``: ``model`` itself when it is constant."""
+    return model.frozen(t) if isinstance(model, TimeVaryingLQModel) else model
+
+
+def on_grid(model, times):
+    """The coefficients stacked over ``times`` (:class:`GridCoefficients`); ``model`` itself when constant."""
+    return model.on_grid(times) if isinstance(model, TimeVaryingLQModel) else model
+
+
+def point(coefficients, i: int):
+    """Grid point ``i`` of :func:`on_grid`'s result (the constant model itself when constant)."""
+    return coefficients.point(i) if isinstance(coefficients, GridCoefficients) else coefficients
+
+
+def breakpoints(model) -> np.ndarray:
+    """Where adaptive integrations restart (:func:`beamswarm._ivp.integrate`): the breakpoints of a
+    time-varying model in ``[0, T]`` and ``T`` (the coefficients may have kinks or jumps there);
+    empty for a constant model."""
+    if not isinstance(model, TimeVaryingLQModel):
+        return np.zeros(0)
+    return np.union1d(model.breakpoints, [model.T])
+
+
+__all__ = ["Schedule", "TimeVaryingLQModel", "GridCoefficients", "check_schedule", "frozen", "on_grid", "point",
+           "breakpoints", "is_time_varying", "INTERPOLATIONS", "TIME_VARYING_FIELDS"]
