@@ -29,6 +29,7 @@ import numpy as np
 
 from .errors import ModelError
 from .meanfield.decoupling import decoupling_solution
+from .model.timevar import is_time_varying
 
 POLICIES = ("mfg", "mfg-feedback", "mfc", "mfc-feedback")
 
@@ -118,10 +119,19 @@ def build_policy(model, name: str) -> AffinePolicy:
         raise ModelError(f"policy: expected one of {', '.join(POLICIES)}, got {name!r}")
     concept = "mfg" if name.startswith("mfg") else "mfc"
     sol = decoupling_solution(model, concept)
-    Rinv_Bt = np.linalg.solve(model.R, model.B.T)
     measured = name.endswith("feedback")
+    if is_time_varying(model):
+        def gain_map(t):
+            """``R^{-1}B'`` at the times ``t`` (nt, m, n)."""
+            return np.linalg.solve(model.coefficient("R", t), np.swapaxes(model.coefficient("B", t), -1, -2))
+    else:
+        Rinv_Bt = np.linalg.solve(model.R, model.B.T)
+
+        def gain_map(t):
+            return Rinv_Bt
 
     def gains(t):
+        Rinv_Bt = gain_map(t)
         phi = sol.phi(t)
         Kx = Rinv_Bt @ phi
         if measured:
@@ -129,7 +139,7 @@ def build_policy(model, name: str) -> AffinePolicy:
             k = np.zeros((t.size, model.m))
         else:
             L = np.zeros_like(Kx)
-            k = np.einsum("ij,sj->si", Rinv_Bt, sol.chi(t))
+            k = np.einsum("ij,sj->si" if Rinv_Bt.ndim == 2 else "sij,sj->si", Rinv_Bt, sol.chi(t))
         return Kx, L, k
 
     return AffinePolicy(name=name, gains=gains, m=model.m, n=model.n)

@@ -27,6 +27,16 @@ Layout (``?`` marks an optional key; ``D|rho`` means exactly one of the two)::
                                   # radius?, file? (relative to the scenario), directed?,
                                   # seed? (the graph's own, default 0), isolated? ("error" | "self")
 
+Time-varying coefficients: in ``[model]`` (``A, B, Gamma, D, D0``), ``[optical.pointing]`` and
+``[optical.los]`` (``A, B, Gamma, D``) and ``[cost]`` (every key), a value may be a table of
+breakpoints, ``A = { t = [0.0, 0.5, 1.0], values = [0.5, 2.0, 0.5], interpolation = "linear" }``
+(``interpolation`` optional, ``"linear"`` or ``"previous"``), each value of the form the key
+takes as a constant. The model is built at every breakpoint of every table (and validated
+there, like a constant) and is a :class:`~beamswarm.model.TimeVaryingLQModel` whose changing
+fields interpolate those values; since every scheduled key enters the model linearly, that is
+the scenario's interpolation exactly. ``rho``, ``rho0`` and ``C`` cannot vary (``D = (2 rho)^{1/2}``
+is not linear in ``rho``: schedule ``D``).
+
 A number may stand for a 1 x 1 matrix (``R = 130`` is ``R = [[130]]``), and a flat list for
 a column where one is expected (``B``, ``D``) or a row for ``C``. ``rho = 1/2 D D'`` is the
 noise intensity; ``D`` is recovered as its symmetric square root.
@@ -250,11 +260,18 @@ def scenario_from_data(data: dict, path: str | Path | None = None, *, text: str 
     initial.check_keys(("x0",), ("Sigma0",))
     x0, Sigma0 = initial.matrix("x0"), initial.matrix("Sigma0")
 
+    def build(values):
+        """The constant model with the scheduled keys set to ``values`` (None: no schedules)."""
+        d = _substitute(data, values) if values else data
+        sub = _Table(file, "", d)
+        c = sub.table("cost")
+        if "optical" in d:
+            return _optical(sub.table("optical"), c, name=name, T=T, x0=x0, Sigma0=Sigma0)
+        return _general(sub.table("model"), c, name=name, T=T, x0=x0, Sigma0=Sigma0)
+
+    schedules = _schedule_tables(file, data)
     try:
-        if "optical" in data:
-            model = _optical(top.table("optical"), cost, name=name, T=T, x0=x0, Sigma0=Sigma0)
-        else:
-            model = _general(top.table("model"), cost, name=name, T=T, x0=x0, Sigma0=Sigma0)
+        model = build(None) if not schedules else _time_varying(schedules, build)
     except ModelError as exc:
         raise ModelError(f"{file}: {exc}") from exc
 
@@ -270,6 +287,102 @@ def scenario_from_data(data: dict, path: str | Path | None = None, *, text: str 
     network = _network(top.table("network"), path) if "network" in data else None
     return Scenario(name=name, description=description, path=path, model=model, solver=solver, run=run, text=text,
                     network=network)
+
+
+#: Keys that may hold a table of breakpoints, by table path.
+SCHEDULABLE = {"model": ("A", "B", "Gamma", "D", "D0"), "optical.pointing": ("A", "B", "Gamma", "D"),
+               "optical.los": ("A", "B", "Gamma", "D"),
+               "cost": ("Q", "Qbar", "Q_T", "Qbar_T", "R", "S", "S_T", "tracking_weight", "tracking_weight_T")}
+
+
+def _schedule_tables(file: str, data: dict) -> dict:
+    """``{(table path, key): (times, values, interpolation)}`` of every table of breakpoints."""
+    from .timevar import Schedule
+
+    found = {}
+    for path in ("model", "optical.pointing", "optical.los", "cost", "optical"):
+        node = data
+        for part in path.split("."):
+            node = node.get(part) if isinstance(node, dict) else None
+        if not isinstance(node, dict):
+            continue
+        for key, value in node.items():
+            if not isinstance(value, dict) or path == "optical":
+                continue
+            where = f"{path}.{key}"
+            if key not in SCHEDULABLE.get(path, ()):
+                if path in SCHEDULABLE and key not in ("pointing", "los"):
+                    raise ScenarioError(f"{file}: key '{where}' cannot vary in time (a table of breakpoints is "
+                                        f"allowed for {', '.join(SCHEDULABLE[path])})")
+                continue
+            vals = value.get("values")
+            if not isinstance(vals, list) or not all(_is_numeric(v) for v in vals):
+                raise ScenarioError(f"{file}: key '{where}.values': expected a list of numbers or of matrices, "
+                                    f"got {vals!r}")
+            try:
+                # the table's form (times, interpolation, one value per time) via Schedule's checks
+                sched = Schedule.from_table({**value, "values": np.zeros(len(vals))})
+                arr = np.array(vals, dtype=float)
+            except ModelError as exc:
+                raise ScenarioError(f"{file}: key '{where}': {exc}") from None
+            except ValueError:
+                raise ScenarioError(f"{file}: key '{where}.values': the values must all have one shape") from None
+            found[(path, key)] = (sched.times, arr, sched.interpolation)
+    return found
+
+
+def _value_at(times, arr, interpolation, t):
+    if interpolation == "previous":
+        return arr[int(np.clip(np.searchsorted(times, t, side="right") - 1, 0, times.size - 1))].tolist()
+    flat = arr.reshape(times.size, -1)
+    out = np.array([np.interp(t, times, flat[:, j]) for j in range(flat.shape[1])])
+    return out.reshape(arr.shape[1:]).tolist() if arr.ndim > 1 else float(out[0])
+
+
+def _substitute(data: dict, values: dict) -> dict:
+    """A copy of ``data`` with ``values[(table path, key)]`` in place of the tables of breakpoints."""
+    import copy
+
+    d = copy.deepcopy(data)
+    for (path, key), value in values.items():
+        node = d
+        for part in path.split("."):
+            node = node[part]
+        node[key] = value
+    return d
+
+
+def _time_varying(schedules: dict, build):
+    """The :class:`TimeVaryingLQModel` of a scenario with tables of breakpoints (module docstring)."""
+    from .timevar import Schedule, TimeVaryingLQModel, TIME_VARYING_FIELDS
+
+    times = np.unique(np.concatenate([s[0] for s in schedules.values()]))
+
+    def model_at(t, only=None):
+        vals = {k: _value_at(*s, t if only is None or k == only else 0.0) for k, s in schedules.items()}
+        try:
+            return build(vals)
+        except ModelError as exc:
+            raise ModelError(f"{exc} (at breakpoint t = {t:g})") from None
+
+    models = [model_at(t) for t in times]
+    base = models[0]
+    modes = {s[2] for s in schedules.values()}
+    fields = {}
+    for name in TIME_VARYING_FIELDS:
+        stack = np.array([getattr(m, name) for m in models])
+        if np.all(stack == stack[0]):
+            continue
+        if len(modes) == 1:
+            mode = next(iter(modes))
+        else:   # the interpolations of the keys that move this field
+            moving = {s[2] for k, s in schedules.items()
+                      if any(not np.array_equal(getattr(model_at(t, only=k), name), getattr(base, name)) for t in times)}
+            if len(moving) != 1:
+                raise ModelError(f"field '{name}' depends on keys with different interpolations ({sorted(moving)})")
+            mode = moving.pop()
+        fields[name] = Schedule(times=times, values=stack, interpolation=mode)
+    return TimeVaryingLQModel(base, fields) if fields else base
 
 
 _NETWORK = ("kind",)
