@@ -23,11 +23,12 @@ See docs/finite_n.md.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from ..errors import ModelError
+from ..model.timevar import frozen
 
 
 def agent_fractions(n_agents) -> tuple[float, float, float]:
@@ -69,7 +70,11 @@ class Coupled:
 
     @classmethod
     def build(cls, model, n_agents) -> "Coupled":
+        """The blocks of ``model``; for a time-varying model the running ones (``W, Sigma_w,
+        sigma_y``) at ``t = 0`` (:meth:`at` gives them at another time), ``W_T`` at ``T``."""
         N, eps, w0 = agent_fractions(n_agents)
+        mT = frozen(model, model.T)
+        model = frozen(model, 0.0)
         n = model.n
         I, Z = np.eye(n), np.zeros((n, n))
         DD = model.D @ model.D.T
@@ -77,7 +82,7 @@ class Coupled:
         return cls(
             n=n, N=N, eps=eps, w0=w0,
             W=pair_weight(model.Q, model.Qbar, model.S),
-            W_T=pair_weight(model.Q_T, model.Qbar_T, model.S_T),
+            W_T=pair_weight(mT.Q_T, mT.Qbar_T, mT.S_T),
             Sigma_w=np.block([[DD + C0, C0], [C0, eps * DD + C0]]),
             sigma_y=(1.0 - eps) * DD,
             M_xi=np.block([[Z, I], [eps * I, (1.0 - eps) * I]]),
@@ -87,6 +92,14 @@ class Coupled:
             P0=np.block([[model.Sigma0, Z], [Z, eps * model.Sigma0]]),
             Y0=(1.0 - eps) * model.Sigma0,
         )
+
+    def at(self, model_t) -> "Coupled":
+        """These blocks with the running ones from ``model_t``, the model frozen at one time."""
+        DD = model_t.D @ model_t.D.T
+        C0 = model_t.D0 @ model_t.D0.T
+        eps = self.eps
+        return replace(self, W=pair_weight(model_t.Q, model_t.Qbar, model_t.S),
+                       Sigma_w=np.block([[DD + C0, C0], [C0, eps * DD + C0]]), sigma_y=(1.0 - eps) * DD)
 
     def others_drift(self, model, K, L):
         """``(Abar, Gbar, A_y)`` of the population policy's gains at one time."""

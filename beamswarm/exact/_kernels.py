@@ -122,8 +122,11 @@ def euler_moments(A, B, Gamma, R, W, M_xi, M_y, Sigma_w, sigma_y, eps, dt,
     rest with ``mu_{i+1} = Phi_i mu_i + b_i dt``, ``P_{i+1} = Phi_i P_i Phi_i' + Sigma_w dt``,
     ``Phi_i = I + calA(t_i) dt`` (and likewise ``Y``, ``eta``), and accumulate
     ``J += dt * (1/2 E c^0(t_i), 1/2 E c^i(t_i))``.
+
+    The model blocks ``A, B, Gamma, R, W, Sigma_w, sigma_y`` are stacks over the steps (one
+    layer each when the coefficients are constant): step ``i`` reads layer ``i`` (or 0).
     """
-    n = A.shape[0]
+    n = A.shape[1]
     n2 = 2 * n
     steps = Kp.shape[0]
     calA = np.empty((n2, n2))
@@ -134,14 +137,16 @@ def euler_moments(A, B, Gamma, R, W, M_xi, M_y, Sigma_w, sigma_y, eps, dt,
     I1 = np.eye(n)
     J[0] = 0.0
     J[1] = 0.0
+    varying = A.shape[0] > 1
     for i in range(steps):
-        c0, c1 = cost_rates(R, W, M_xi, M_y, mu[i], P[i], Y[i], Kp[i], Lp[i], kp[i], Kd[i], Ld[i], kd[i])
+        j = i if varying else 0
+        c0, c1 = cost_rates(R[j], W[j], M_xi, M_y, mu[i], P[i], Y[i], Kp[i], Lp[i], kp[i], Kd[i], Ld[i], kd[i])
         J[0] += c0 * dt
         J[1] += c1 * dt
-        coupled_drift(A, B, Gamma, Kp[i], Lp[i], kp[i], Kd[i], Ld[i], kd[i], eps, calA, b, A_y, Fm)
+        coupled_drift(A[j], B[j], Gamma[j], Kp[i], Lp[i], kp[i], Kd[i], Ld[i], kd[i], eps, calA, b, A_y, Fm)
         Phi = I2 + dt * calA
         Phy = I1 + dt * A_y
         mu[i + 1] = Phi @ mu[i] + dt * b
-        P[i + 1] = Phi @ P[i] @ Phi.T + dt * Sigma_w
-        Y[i + 1] = Phy @ Y[i] @ Phy.T + dt * sigma_y
-        eta[i + 1] = eta[i] + dt * (Fm @ eta[i] - B @ kp[i])
+        P[i + 1] = Phi @ P[i] @ Phi.T + dt * Sigma_w[j]
+        Y[i + 1] = Phy @ Y[i] @ Phy.T + dt * sigma_y[j]
+        eta[i + 1] = eta[i] + dt * (Fm @ eta[i] - B[j] @ kp[i])

@@ -76,20 +76,31 @@ def _value(Pi0, s0, r0, mu0, P0):
     return float(0.5 * mu0 @ Pi0 @ mu0 + 0.5 * np.sum(Pi0 * P0) + s0 @ mu0 + r0)
 
 
-def solve_continuous(drift, B, Qz, R, QzT, Sigma_w, T, mu0, P0, *, what="LQ Riccati equation") -> LQSolution:
-    """Continuous-time LQ; ``drift(t)`` returns ``(A(t), b(t))``."""
+def solve_continuous(drift, B, Qz, R, QzT, Sigma_w, T, mu0, P0, *, what="LQ Riccati equation", varying=None,
+                     breakpoints=()) -> LQSolution:
+    """Continuous-time LQ; ``drift(t)`` returns ``(A(t), b(t))``.
+
+    ``varying(t)``, if given, returns ``(B, Qz, R, Sigma_w)`` at ``t`` (time-varying
+    coefficients, the arguments of those names are then their values at 0); the integration
+    restarts at ``breakpoints``.
+    """
     ns, m = B.shape
     Rinv_Bt = np.linalg.solve(R, B.T)
     Gm = B @ Rinv_Bt
 
     def rhs(t, y):
         A, b = drift(t)
+        if varying is not None:
+            B_t, Qz_t, R_t, Sw_t = varying(t)
+            Gm_t = B_t @ np.linalg.solve(R_t, B_t.T)
+        else:
+            Qz_t, Sw_t, Gm_t = Qz, Sigma_w, Gm
         Pi = y[: ns * ns].reshape(ns, ns)
         s = y[ns * ns: ns * ns + ns]
         PA = Pi @ A
-        dPi = PA + PA.T - Pi @ Gm @ Pi + Qz
-        ds = (A - Gm @ Pi).T @ s + Pi @ b
-        dr = 0.5 * np.sum(Pi * Sigma_w) + s @ b - 0.5 * s @ Gm @ s
+        dPi = PA + PA.T - Pi @ Gm_t @ Pi + Qz_t
+        ds = (A - Gm_t @ Pi).T @ s + Pi @ b
+        dr = 0.5 * np.sum(Pi * Sw_t) + s @ b - 0.5 * s @ Gm_t @ s
         return -np.concatenate([dPi.ravel(), ds, [dr]])
 
     def blowup(t, y):
@@ -99,7 +110,7 @@ def solve_continuous(drift, B, Qz, R, QzT, Sigma_w, T, mu0, P0, *, what="LQ Ricc
     scale = max(1.0, float(np.max(np.abs(QzT))), float(np.max(np.abs(Qz))) * T)
     yT = np.concatenate([QzT.ravel(), np.zeros(ns + 1)])
     sol = integrate(rhs, (T, 0.0), yT, what=what, method="DOP853", rtol=RTOL, atol=RTOL * scale,
-                    dense_output=True, events=blowup)
+                    dense_output=True, events=blowup, breakpoints=breakpoints)
     if sol.status != 0 or not np.all(np.isfinite(sol.y[:, -1])):
         raise SolverError(f"{what} failed or blew up near t={sol.t[-1]:.6g}: {sol.message}")
     y0 = sol.y[:, -1]
@@ -114,6 +125,9 @@ def solve_continuous(drift, B, Qz, R, QzT, Sigma_w, T, mu0, P0, *, what="LQ Ricc
         y = dense(t)
         Pi = np.moveaxis(y[: ns * ns], -1, 0).reshape(-1, ns, ns)
         s = y[ns * ns: ns * ns + ns].T
+        if varying is not None:
+            RB = np.array([np.linalg.solve(v[2], v[0].T) for v in map(varying, t)])
+            return RB @ Pi, np.einsum("kij,kj->ki", RB, s)
         return Rinv_Bt @ Pi, s @ Rinv_Bt.T
 
     return LQSolution(value=_value(Pi0, s0, r0, mu0, P0), Pi0=Pi0, s0=s0, r0=r0,
@@ -121,9 +135,10 @@ def solve_continuous(drift, B, Qz, R, QzT, Sigma_w, T, mu0, P0, *, what="LQ Ricc
 
 
 def solve_euler(A_grid, b_grid, B, Qz, R, QzT, Sigma_w, dt, mu0, P0) -> LQSolution:
-    """Exact LQ of the Euler-Maruyama scheme; ``A_grid`` (K, ns, ns), ``b_grid`` (K, ns)."""
+    """Exact LQ of the Euler-Maruyama scheme; ``A_grid`` (K, ns, ns), ``b_grid`` (K, ns); ``B, Qz, R,
+    Sigma_w`` are matrices or (time-varying coefficients) stacks over the K steps, all of them."""
     steps, ns, _ = A_grid.shape
-    m = B.shape[1]
+    m = B.shape[-1]
     I = np.eye(ns)
     Pi = np.array(QzT, dtype=float)
     s = np.zeros(ns)
@@ -131,7 +146,11 @@ def solve_euler(A_grid, b_grid, B, Qz, R, QzT, Sigma_w, dt, mu0, P0) -> LQSoluti
     G = np.empty((steps, m, ns))
     g = np.empty((steps, m))
     Hs = np.empty((steps, m, m))
+    stacks = [np.asarray(X) for X in (B, Qz, R, Sigma_w)]
+    varying = stacks[0].ndim == 3
     for i in range(steps - 1, -1, -1):
+        if varying:   # time-varying coefficients: stacks over the steps (left points)
+            B, Qz, R, Sigma_w = (X[i] for X in stacks)
         Phi = I + dt * A_grid[i]
         c = dt * b_grid[i]
         PB = Pi @ B

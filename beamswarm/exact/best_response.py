@@ -37,6 +37,7 @@ from . import _lq
 from ._coupled import Coupled
 from ._gains import evaluator
 from .moments import as_policy, check_steps, exact_cost
+from ..model.timevar import breakpoints, frozen, is_time_varying
 
 
 @dataclass(frozen=True)
@@ -96,28 +97,45 @@ class BestResponse:
 
 def _problem(model, cp: Coupled):
     n = model.n
-    return dict(B=cp.calB(model), Qz=cp.W, R=np.asarray(model.R), QzT=cp.W_T, Sigma_w=cp.Sigma_w,
+    m0 = frozen(model, 0.0)
+    return dict(B=cp.calB(m0), Qz=cp.W, R=np.asarray(m0.R), QzT=cp.W_T, Sigma_w=cp.Sigma_w,
                 mu0=cp.mu0, P0=cp.P0), n
+
+
+def _varying(model, cp: Coupled):
+    """``t -> (calB, W, R, Sigma_w)`` at ``t`` for a time-varying model (None when constant)."""
+    if not is_time_varying(model):
+        return None
+
+    def at(t):
+        m_t = frozen(model, t)
+        c_t = cp.at(m_t)
+        return cp.calB(m_t), c_t.W, np.asarray(m_t.R), c_t.Sigma_w
+
+    return at
 
 
 def _regret_continuous(model, cp: Coupled, gains, feedback):
     """``1/2 E int (u - u*)'R(u - u*) dt`` along the conforming dynamics of ``xi``."""
     n2 = 2 * cp.n
-    R = np.asarray(model.R)
+    tv = is_time_varying(model)
+    R = None if tv else np.asarray(model.R)
 
     def rhs(t, y):
         K, L, k = gains(t)
         G, g = feedback(t)
-        calA, b, _ = cp.drift(model, K, L, k, K, L, k)
+        m_t, c_t = (frozen(model, t), cp.at(frozen(model, t))) if tv else (model, cp)
+        R_t = np.asarray(m_t.R) if tv else R
+        calA, b, _ = c_t.drift(m_t, K, L, k, K, L, k)
         mu = y[:n2]
         P = y[n2:n2 + n2 * n2].reshape(n2, n2)
         dF = np.hstack([K, L]) - G[0]
         dk = k - g[0]
-        RdF = R @ dF
+        RdF = R_t @ dF
         M2 = P + np.outer(mu, mu)
-        rate = np.sum((dF.T @ RdF) * M2) + 2.0 * (dk @ RdF) @ mu + dk @ R @ dk
+        rate = np.sum((dF.T @ RdF) * M2) + 2.0 * (dk @ RdF) @ mu + dk @ R_t @ dk
         AP = calA @ P
-        return np.concatenate([calA @ mu + b, (AP + AP.T + cp.Sigma_w).ravel(), [0.5 * rate]])
+        return np.concatenate([calA @ mu + b, (AP + AP.T + c_t.Sigma_w).ravel(), [0.5 * rate]])
 
     y0 = np.concatenate([cp.mu0, cp.P0.ravel(), [0.0]])
     xs = max(1.0, float(np.max(np.abs(model.x0))))
@@ -126,7 +144,7 @@ def _regret_continuous(model, cp: Coupled, gains, feedback):
     # (Controlling it too would chase the 1e-11 seams of the gains' dense interpolants.)
     atol[-1] = np.inf
     sol = integrate(rhs, (0.0, model.T), y0, what="best-response regret integration", method="DOP853",
-                    rtol=_lq.RTOL, atol=atol)
+                    rtol=_lq.RTOL, atol=atol, breakpoints=breakpoints(model))
     if not sol.success:
         raise SolverError(f"best-response regret integration failed: {sol.message}")
     return float(sol.y[-1, -1]), int(sol.nfev)
@@ -158,9 +176,10 @@ def best_response(model, policy, *, n_agents, steps=None) -> BestResponse:
 
         def drift(t):
             K, L, k = gains(t)
-            return cp.open_drift(model, K, L, k)
+            return cp.open_drift(frozen(model, t), K, L, k)
 
-        sol = _lq.solve_continuous(drift, T=model.T, what="best-response Riccati equation", **kw)
+        sol = _lq.solve_continuous(drift, T=model.T, what="best-response Riccati equation",
+                                   varying=_varying(model, cp), breakpoints=breakpoints(model), **kw)
         feedback = sol.feedback
 
         def br_gains(t):
@@ -178,7 +197,11 @@ def best_response(model, policy, *, n_agents, steps=None) -> BestResponse:
         A_grid = np.empty((K_steps, 2 * n, 2 * n))
         b_grid = np.empty((K_steps, 2 * n))
         for i in range(K_steps):
-            A_grid[i], b_grid[i] = cp.open_drift(model, Kp[i], Lp[i], kp[i])
+            A_grid[i], b_grid[i] = cp.open_drift(frozen(model, t[i]), Kp[i], Lp[i], kp[i])
+        at = _varying(model, cp)
+        if at is not None:   # the coefficients at the left point of each step, like the gains
+            for name, stack in zip(("B", "Qz", "R", "Sigma_w"), zip(*(at(ti) for ti in t))):
+                kw[name] = np.array(stack)
         sol = _lq.solve_euler(A_grid, b_grid, dt=dt, **kw)
         G, g = sol.G, sol.g
         Kb, Lb = np.ascontiguousarray(G[:, :, :n]), np.ascontiguousarray(G[:, :, n:])

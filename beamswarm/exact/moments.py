@@ -42,6 +42,7 @@ from ..tables import LongTable, output_names
 from ._coupled import Coupled
 from . import _kernels as _k
 from ._gains import evaluator
+from ..model.timevar import breakpoints, frozen, is_time_varying
 
 METHODS = ("continuous", "euler")
 RTOL = 1e-11
@@ -217,7 +218,7 @@ def _assemble(model, cp: Coupled, times, mu, P, Y, eta, J0, J1, **info) -> Exact
 
 # ------------------------------------------------------------------ continuous time
 def _continuous(model, cp: Coupled, pop, dev, times) -> ExactCost:
-    n, T, R, B = model.n, model.T, model.R, model.B
+    n, T = model.n, model.T
     n2 = 2 * n
     gp = evaluator(pop, T)
     gd = gp if dev is None else evaluator(dev, T)
@@ -227,15 +228,25 @@ def _continuous(model, cp: Coupled, pop, dev, times) -> ExactCost:
     sl_eta = slice(sl_Y.stop, sl_Y.stop + n)
     size = sl_eta.stop + 2
 
-    A, Gam, B, R = _w(model.A), _w(model.Gamma), _w(B), _w(R)
-    W, M_xi, M_y, Sw, sy, eps = cp.W, cp.M_xi, cp.M_y, cp.Sigma_w, cp.sigma_y, cp.eps
+    tv = is_time_varying(model)
+    if not tv:
+        A, Gam, B, R = _w(model.A), _w(model.Gamma), _w(model.B), _w(model.R)
+        W, Sw, sy = cp.W, cp.Sigma_w, cp.sigma_y
+    M_xi, M_y, eps = cp.M_xi, cp.M_y, cp.eps
 
     def rhs(t, y):
         K, L, k = gp(t)
         K0, L0, k0 = (K, L, k) if gd is gp else gd(t)
         out = np.empty(size)
+        if tv:   # the coefficients at the integrator's time t
+            m_t = frozen(model, t)
+            c_t = cp.at(m_t)
+            A_, Gam_, B_, R_ = _w(m_t.A), _w(m_t.Gamma), _w(m_t.B), _w(m_t.R)
+            W_, Sw_, sy_ = c_t.W, c_t.Sigma_w, c_t.sigma_y
+        else:
+            A_, Gam_, B_, R_, W_, Sw_, sy_ = A, Gam, B, R, W, Sw, sy
         _k.moment_rhs(
-            A, B, Gam, R, W, M_xi, M_y, Sw, sy, eps,
+            A_, B_, Gam_, R_, W_, M_xi, M_y, Sw_, sy_, eps,
             y[sl_mu], y[sl_P].reshape(n2, n2), y[sl_Y].reshape(n, n), y[sl_eta],
             K, L, k, K0, L0, k0, out,
         )
@@ -243,8 +254,11 @@ def _continuous(model, cp: Coupled, pop, dev, times) -> ExactCost:
 
     y0 = np.concatenate([cp.mu0, cp.P0.ravel(), cp.Y0.ravel(), model.x0, [0.0, 0.0]])
     xs = max(1.0, float(np.max(np.abs(model.x0))))
-    ps = max(1.0, float(np.max(np.abs(model.Sigma0))), float(np.max(np.abs(cp.Sigma_w), initial=0.0)) * T)
-    js = max(1.0, xs * xs * float(np.max(np.abs(cp.W))) * T)
+    # scales: the largest blocks over the breakpoints (interpolation stays between them)
+    cps = [cp.at(frozen(model, t)) for t in breakpoints(model)] if tv else [cp]
+    sw = max(float(np.max(np.abs(c.Sigma_w), initial=0.0)) for c in cps)
+    ps = max(1.0, float(np.max(np.abs(model.Sigma0))), sw * T)
+    js = max(1.0, xs * xs * max(float(np.max(np.abs(c.W))) for c in cps) * T)
     atol = np.empty(size)
     atol[sl_mu] = xs
     atol[sl_P] = ps
@@ -252,7 +266,7 @@ def _continuous(model, cp: Coupled, pop, dev, times) -> ExactCost:
     atol[sl_eta] = xs
     atol[-2:] = js
     sol = integrate(rhs, (0.0, T), y0, what="exact moment equations", method="DOP853", rtol=RTOL,
-                    atol=RTOL * atol, dense_output=True)
+                    atol=RTOL * atol, dense_output=True, breakpoints=breakpoints(model))
     if not sol.success or not np.all(np.isfinite(sol.y[:, -1])):
         raise SolverError(f"exact moment equations failed: {sol.message}")
     Yt = sol.sol(times).T
@@ -275,7 +289,7 @@ def _continuous(model, cp: Coupled, pop, dev, times) -> ExactCost:
 
 # ------------------------------------------------------------------ Euler-Maruyama
 def _euler(model, cp: Coupled, pop, dev, steps: int) -> ExactCost:
-    n, T, R, B = model.n, model.T, model.R, model.B
+    n, T = model.n, model.T
     n2 = 2 * n
     dt = T / steps
     times = np.arange(steps + 1) * dt
@@ -290,8 +304,17 @@ def _euler(model, cp: Coupled, pop, dev, steps: int) -> ExactCost:
     eta = np.empty((steps + 1, n))
     mu[0], P[0], Y[0], eta[0] = cp.mu0, cp.P0, cp.Y0, model.x0
     J = np.zeros(2)
+    if is_time_varying(model):   # the coefficients at the left point t_i of each step, like the gains
+        ms = [frozen(model, t) for t in times[:-1]]
+        cs = [cp.at(m) for m in ms]
+        stacks = [_w([getattr(m, f) for m in ms]) for f in ("A", "B", "Gamma", "R")]
+        stacks += [_w([getattr(c, f) for c in cs]) for f in ("W", "Sigma_w", "sigma_y")]
+    else:
+        stacks = [_w(model.A)[None], _w(model.B)[None], _w(model.Gamma)[None], _w(model.R)[None], cp.W[None], cp.Sigma_w[None],
+                  cp.sigma_y[None]]
+    A_s, B_s, G_s, R_s, W_s, Sw_s, sy_s = stacks
     _k.euler_moments(
-        _w(model.A), _w(B), _w(model.Gamma), _w(R), cp.W, cp.M_xi, cp.M_y, cp.Sigma_w, cp.sigma_y, cp.eps, dt,
+        A_s, B_s, G_s, R_s, W_s, cp.M_xi, cp.M_y, Sw_s, sy_s, cp.eps, dt,
         Kp, Lp, kp, Kd, Ld, kd, mu, P, Y, eta, J,
     )
     t0, t1 = _k.terminal_costs(cp.W_T, cp.M_xi, cp.M_y, mu[-1], P[-1], Y[-1])
