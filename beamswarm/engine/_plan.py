@@ -7,6 +7,7 @@ import math
 import numpy as np
 
 from ..errors import ModelError
+from ..model.timevar import is_time_varying, on_grid
 from ..policy import AffinePolicy
 from . import _kernels as kn
 from ._rng import CHUNK
@@ -32,6 +33,14 @@ class _Plan:
         self.N = n_agents
         self.steps = steps
         self.dt = dt = model.T / steps
+        if is_time_varying(model):
+            if "C" in model.schedules:
+                raise ModelError("the engine reads the output map C as a constant; it cannot vary in time")
+            # the coefficients at the left points t_0 .. t_{steps-1}, like the gains; the
+            # per-step arrays below are built from them (_time_varying)
+            tv, model = on_grid(model, np.arange(steps) * dt), model.frozen(0.0)
+        else:
+            tv = None
         self.coupling = bool(coupling)
         n, m = model.n, model.m
         self.n, self.m, self.p = n, m, model.C.shape[0]
@@ -44,7 +53,12 @@ class _Plan:
         D_o = model.D[own]
         self.cols = np.flatnonzero(np.any(D_o != 0.0, axis=0))
         self.qo = self.cols.size
+        if tv is not None:   # the columns that act at some step
+            self.cols = np.flatnonzero(np.any(tv.D[:, own] != 0.0, axis=(0, 1)))
+            self.qo = self.cols.size
         self.cols0 = np.flatnonzero(np.any(model.D0 != 0.0, axis=0)) if model.q0 else np.zeros(0, dtype=np.int64)
+        if tv is not None and model.q0:
+            self.cols0 = np.flatnonzero(np.any(tv.D0 != 0.0, axis=(0, 1)))
         self.q0e = self.cols0.size
         scale = 1.0 if injected else math.sqrt(dt)
         self.Do = np.ascontiguousarray(D_o[:, self.cols] * scale)
@@ -120,8 +134,45 @@ class _Plan:
         self.kernel_model = kn.Model(mats=mats, own=self.own, shr=self.shr, x0=self.x0, n=n, m=m, p=self.p,
                                      q0=self.q0e, qo=self.qo, pw=float(self.pw),
                                      width=kn.scratch_width(n, m, self.p))
+        step_mats = np.zeros((0,) + mats.shape)
+        if tv is not None:
+            step_mats, Phi, Phiy, H = self._time_varying(tv, mats, Kg, Lg, scale)
         self.kernel_plan = kn.Plan(dt=float(dt), n_agents=float(n_agents), n_steps=steps, coupling=self.coupling,
-                                   gains=gains, Phi=Phi, Phiy=Phiy, H=H, save_slot=save_slot, chunk_rows=chunk_rows)
+                                   gains=gains, Phi=Phi, Phiy=Phiy, H=H, save_slot=save_slot, chunk_rows=chunk_rows,
+                                   mats=step_mats)
+
+    def _time_varying(self, cf, mats0, Kg, Lg, scale):
+        """Per-step ``mats``, ``Phi``, ``Phiy`` and ``H`` from the coefficients ``cf`` stacked on the
+        left points (:class:`beamswarm.model.timevar.GridCoefficients`; terminal weights at T): the
+        same formulas as for a constant model, step by step."""
+        steps, n, own, no, dt, N = self.steps, self.n, self.own, self.no, self.dt, self.N
+        mats = np.repeat(mats0[None], steps, axis=0)
+        Do = cf.D[:, own][:, :, self.cols] * scale
+        D0 = cf.D0[:, :, self.cols0] * scale
+        for index, stack in ((kn.MAT_A, cf.A), (kn.MAT_B, cf.B), (kn.MAT_GAMMA, cf.Gamma), (kn.MAT_Q, cf.Q),
+                             (kn.MAT_R, cf.R), (kn.MAT_QBAR, cf.Qbar), (kn.MAT_S, cf.S), (kn.MAT_D0, D0),
+                             (kn.MAT_DO, Do)):
+            mats[:, index] = 0.0
+            mats[:, index, :stack.shape[1], :stack.shape[2]] = stack
+        AK = cf.A - cf.B @ Kg
+        GL = cf.Gamma - cf.B @ Lg
+        I = np.eye(no)
+        ix = np.ix_(np.arange(steps), own, own)
+        Phi = np.ascontiguousarray(I + dt * (AK[ix] - GL[ix] / (N - 1)))
+        Phiy = np.ascontiguousarray(I + dt * AK[ix])
+        E = np.eye(n)[:, own]
+        slope = -1.0 / (N - 1)
+        Md = E - slope * cf.S @ E
+        Mu = -(Kg @ E + slope * Lg @ E)
+        KE = Kg @ E
+        MdT = E - slope * cf.S_T @ E
+        tr = lambda X: np.swapaxes(X, -1, -2)  # noqa: E731
+        H = np.zeros((steps + 1, 2, no, no))
+        H[:steps, 0] = E.T @ cf.Q @ E + tr(Md) @ cf.Qbar @ Md + tr(Mu) @ cf.R @ Mu
+        H[:steps, 1] = E.T @ (cf.Q + cf.Qbar) @ E + tr(KE) @ cf.R @ KE
+        H[steps, 0] = E.T @ cf.Q_T @ E + MdT.T @ cf.Qbar_T @ MdT
+        H[steps, 1] = E.T @ (cf.Q_T + cf.Qbar_T) @ E
+        return np.ascontiguousarray(mats), Phi, Phiy, H
 
     def batch(self, replicates, grid, scalars, status):
         """Zeroed kernel work arrays (:class:`beamswarm.engine._kernels.Batch`) of ``replicates``

@@ -19,7 +19,7 @@ from numba.extending import intrinsic
 
 from .._jit import kernel
 from .fastexp import exp_nonpositive
-from .layout import HALF_OVERFLOW, MAT_C, MAT_DO, OVERFLOW, part_offsets, work_offsets
+from .layout import HALF_OVERFLOW, MAT_C, MAT_DO, OVERFLOW, part_offsets, step_mats, work_offsets
 
 #: Exponents per buffer of the save-time statistics (see :func:`_start_pass`).
 _BLOCK = 1024
@@ -236,12 +236,13 @@ def make_pass(NO, QO):
         f_c = f_do + no * qo
         f_cy, f_ref, f_refy, f_xn, f_yn = f_c + no, f_c + 2 * no, f_c + 3 * no, f_c + 4 * no, f_c + 5 * no
         f_sum = f_c + 6 * no
+        mats = step_mats(model, plan, step)
         for a in range(no):
             for b in range(no):
                 s[f_phi + a * no + b] = plan.Phi[step, a, b]
                 s[f_phiy + a * no + b] = plan.Phiy[step, a, b]
             for j in range(qo):
-                s[f_do + a * qo + j] = model.mats[MAT_DO, a, j]
+                s[f_do + a * qo + j] = mats[MAT_DO, a, j]
         for r in range(r0, r1):
             if status[r] >= 0:
                 continue

@@ -99,6 +99,18 @@ class Plan(NamedTuple):
     H: np.ndarray  #: (n_steps + 1, 2, no, no) quadratic part of the bulk's stage cost
     save_slot: np.ndarray  #: int64 (n_steps + 1,) save-grid row of each step, -1 if none
     chunk_rows: np.ndarray  #: int64 (chunks + 1,) chunk ``c`` is bulk rows ``chunk_rows[c] .. chunk_rows[c+1]-1``
+    #: (n_steps, N_MATS, W, W) the model matrices at ``t_i`` for time-varying coefficients (terminal
+    #: weights at T); no rows for a constant model, which reads ``Model.mats`` (:func:`step_mats`)
+    mats: np.ndarray = np.zeros((0, N_MATS, 1, 1))
+
+
+@kernel
+def step_mats(model, plan, step):
+    """The padded model matrices of Euler step ``step``: ``plan.mats[step]`` when the coefficients
+    vary in time, else ``model.mats`` (so a constant model reads exactly today's array)."""
+    if plan.mats.shape[0] == 0:
+        return model.mats
+    return plan.mats[step]
 
 
 class Batch(NamedTuple):

@@ -13,14 +13,14 @@ import numpy as np
 from .._jit import kernel
 from .layout import (MAT_A, MAT_B, MAT_C, MAT_D0, MAT_DO, MAT_GAMMA, N_TOTALS, OVERFLOW, RUNNING_COST,
                      TERMINAL_COST, TOTAL_CHAOS, TOTAL_OVERFLOW, TOTAL_POWER, V_BD, V_BU, V_NOISE, V_OWN_NOISE, V_TMP,
-                     V_XBR, V_XR, V_ZERO, part_offsets, st_offsets, work_offsets)
+                     V_XBR, V_XR, V_ZERO, part_offsets, st_offsets, step_mats, work_offsets)
 
 
 @kernel
 def _drift(model, plan, step, who, xv, xo, bv, bo, out, oo, r0, r1, status):
     """``out[r, oo:oo+n] = A x + B u + Gamma xbar``, ``u = -K x - L xbar - k`` (gains of ``who``
     at ``step``), with ``x = xv[r, xo:xo+n]`` and ``xbar = bv[r, bo:bo+n]``."""
-    mats, gains, n, m = model.mats, plan.gains, model.n, model.m
+    mats, gains, n, m = step_mats(model, plan, step), plan.gains, model.n, model.m
     for r in range(r0, r1):
         if status[r] >= 0:
             continue
@@ -45,7 +45,7 @@ def _agent_cost(model, plan, cost, step, with_control, xv, xo, bv, bo, batch, ao
     matrices ``cost = (Q, R, Qbar, S)`` (``MAT_*`` indices), ``x = xv[r, xo:]``, ``xbar = bv[r, bo:]``
     and ``u`` with agent 0's gains at ``step`` (only ``with_control``)."""
     iq, ir, iqb, isg = cost
-    mats, gains, n, m = model.mats, plan.gains, model.n, model.m
+    mats, gains, n, m = step_mats(model, plan, step), plan.gains, model.n, model.m
     vec, st, status = batch.vec, batch.st, batch.status
     t = V_TMP * model.width
     for r in range(r0, r1):
@@ -89,7 +89,7 @@ def _bulk_cost(model, plan, cost, step, with_control, slope, bv, bo, o_m1, o_m2,
     in :func:`_agent_cost`, the gains of the bulk at ``step``.
     """
     iq, ir, iqb, isg = cost
-    mats, gains, own, n, m, H = model.mats, plan.gains, model.own, model.n, model.m, plan.H
+    mats, gains, own, n, m, H = step_mats(model, plan, step), plan.gains, model.own, model.n, model.m, plan.H
     vec, st, status = batch.vec, batch.st, batch.status
     nb = plan.n_agents - 1.0
     no = own.shape[0]
@@ -292,7 +292,7 @@ def begin_step(model, plan, batch, step, dW0, draw, r0, r1):
     """First half of step ``step`` of replicates ``r0..r1-1`` (those with ``status < 0``): stage
     costs at ``t_step``, save-time moments, the bulk's affine coefficients ``c`` (and the twins'
     ``cy``) and the next shifts. ``dW0[r, draw]`` is the common-noise draw of the step."""
-    own, mats, n, q0 = model.own, model.mats, model.n, model.q0
+    own, mats, n, q0 = model.own, step_mats(model, plan, step), model.n, model.q0
     st, work, vec, status = batch.st, batch.work, batch.vec, batch.status
     coupling, dt = plan.coupling, plan.dt
     no = own.shape[0]
@@ -373,7 +373,7 @@ def end_step(model, plan, batch, step, z, dW0, draw, r0, r1):
     """Second half of step ``step`` of replicates ``r0..r1-1``: combine the chunks, finish save-time
     statistics, step agent 0 (own draws ``z[r, draw, 0]``, common ``dW0[r, draw]``), its twin and
     the mean field limit; ``status[r] = step + 1`` on overflow."""
-    own, mats, n, q0, qo = model.own, model.mats, model.n, model.q0, model.qo
+    own, mats, n, q0, qo = model.own, step_mats(model, plan, step), model.n, model.q0, model.qo
     st, work, vec, grid, totals, status = batch.st, batch.work, batch.vec, batch.grid, batch.totals, batch.status
     coupling, n_agents = plan.coupling, plan.n_agents
     no = own.shape[0]
