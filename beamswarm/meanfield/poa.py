@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model import LQModel
+from ..model.timevar import is_time_varying
 from ..tables import LongTable
 from .solve import MeanFieldSolution, solve
 
@@ -163,7 +164,8 @@ def price_of_anarchy(model, *, method: str = "decoupling", steps: int | None = N
     mfc = solve(model, concept="mfc", method=method, steps=steps, **options)
     solutions = [mfg, mfc]
     blocks = []
-    parts = state_blocks(model)
+    # (a time-varying model is reported whole: its blocks would need the schedules split too)
+    parts = [list(range(model.n))] if is_time_varying(model) else state_blocks(model)
     if len(parts) > 1:
         for idx in parts:
             sub = block_model(model, idx)
