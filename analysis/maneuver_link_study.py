@@ -1,0 +1,141 @@
+"""MFG versus MFC policies on a time-varying scenario: outage, bit error rate and capacity.
+
+    python analysis/maneuver_link_study.py scenarios/maneuver.toml OUT [--agents N] [--replicates R]
+        [--steps K] [--seed S] [--tau 0.1] [--snr-db 10] [--policies mfg-feedback,mfc-feedback] [--threads 1]
+
+For each policy, :func:`beamswarm.link.link_report` runs the N-agent Monte Carlo (Euler-Maruyama at
+``K`` steps, the time-varying coefficients read at the left point of each step) beside the exact
+Gaussian link metrics of the same scheme: received-power factor, outage probability
+``P(h < tau)``, bit error rate and capacity, at ``T`` and averaged over ``[0, T]``, with their
+standard errors and a joint (Bonferroni) verdict per policy.
+
+Writes OUT/table.csv (one row per policy and quantity), OUT/link_over_time.png (exact paths of
+the power factor, outage probability, BER and capacity; the scenario's breakpoints marked) and
+OUT/report.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+
+from beamswarm import load_scenario  # noqa: E402
+from beamswarm.link import link_report  # noqa: E402
+from beamswarm.model.timevar import is_time_varying  # noqa: E402
+
+DEFAULT_POLICIES = "mfg-feedback,mfc-feedback"
+#: The metrics of the table and the figure (names of :data:`beamswarm.link.LINK_METRICS`).
+METRICS = ("power", "outage", "ber", "capacity")
+ALPHA = 0.01
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("scenario")
+    p.add_argument("out")
+    p.add_argument("--agents", type=int, default=None)
+    p.add_argument("--replicates", type=int, default=None)
+    p.add_argument("--steps", type=int, default=None)
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--tau", type=float, default=0.1, help="outage threshold on the power factor")
+    p.add_argument("--snr-db", type=float, default=10.0, help="electrical SNR at perfect alignment")
+    p.add_argument("--policies", default=DEFAULT_POLICIES)
+    p.add_argument("--threads", type=int, default=1)
+    return p.parse_args(argv)
+
+
+def run_reports(scenario, policies, args) -> dict:
+    """``{policy: LinkReport}``, every policy driven by the same seed."""
+    run = scenario.run
+    kw = dict(n_agents=args.agents or run.get("agents", 100), replicates=args.replicates or run.get("replicates", 200),
+              steps=args.steps or run.get("steps", 1000), tau=args.tau, snr_db=args.snr_db,
+              rng=args.seed if args.seed is not None else run.get("seed", 0), threads=args.threads, alpha=ALPHA)
+    return {pol: link_report(scenario.model, pol, **kw) for pol in policies}
+
+
+def table(reports: dict) -> pd.DataFrame:
+    """One row per policy and ``<metric>_T`` / ``<metric>_avg``: Monte Carlo, s.e., exact, z."""
+    rows = []
+    for pol, rep in reports.items():
+        for metric in METRICS:
+            for where in ("T", "avg"):
+                c = rep.check(f"{metric}_{where}")
+                rows.append({"policy": pol, "quantity": f"{metric}_{where}", "mc": c.value, "mc_stderr": c.stderr,
+                             "exact": c.exact, "z": c.z})
+    return pd.DataFrame(rows)
+
+
+def first_description(reports: dict, metric: str) -> str:
+    return next(iter(reports.values())).descriptions.get(metric, metric)
+
+
+def figure(reports: dict, breakpoints, path: Path) -> None:
+    fig, axes = plt.subplots(2, 2, figsize=(10, 7), sharex=True)
+    for ax, metric in zip(axes.ravel(), METRICS):
+        for pol, rep in reports.items():
+            ax.plot(rep.times, rep.exact[metric], label=f"{pol} (exact)")
+            est = rep.mc[metric]
+            ax.errorbar(rep.times, est.value, yerr=2 * est.stderr, fmt="o", ms=3, capsize=2, label=f"{pol} (MC ± 2 s.e.)")
+        for b in breakpoints:
+            ax.axvline(b, color="0.7", lw=0.8, ls=":")
+        ax.set_title(first_description(reports, metric), fontsize=9)
+        ax.set_xlabel("t")
+    axes[0, 0].legend(fontsize=7)
+    fig.suptitle("Link metrics under the manoeuvre (dotted: coefficient breakpoints)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def report_text(scenario, reports: dict, df: pd.DataFrame) -> str:
+    first = next(iter(reports.values()))
+    model = scenario.model
+    sched = ", ".join(f"{k} ({len(s.times)} breakpoints, {s.interpolation})" for k, s in model.schedules.items()) \
+        if is_time_varying(model) else "none (constant coefficients)"
+    lines = [f"# Link study: {scenario.name}", "", scenario.description, "",
+             f"Time-varying fields: {sched}.", "",
+             f"N = {first.n_agents} agents, R = {first.replicates} replicates, K = {first.steps} steps "
+             f"(dt = {first.dt:g}), seed {first.seed}; outage threshold tau = {first.tau:g}, SNR {first.snr_db:g} dB.",
+             "", "| policy | quantity | Monte Carlo ± s.e. | exact | z |", "|---|---|---|---|---|"]
+    for r in df.itertuples():
+        lines.append(f"| {r.policy} | {r.quantity} | {r.mc:.6g} ± {r.mc_stderr:.2g} | {r.exact:.6g} | {r.z:+.2f} |")
+    lines += ["", "Joint test of Monte Carlo against exact (Bonferroni, family level "
+              f"{ALPHA:g}, per policy):"]
+    for pol, rep in reports.items():
+        lines.append(f"- {pol}: {'consistent' if rep.consistent else 'INCONSISTENT'} ({rep.tested} checks)")
+    pols = list(reports)
+    if len(pols) >= 2:
+        a, b = (df[df.policy == p].set_index("quantity").exact for p in pols[:2])
+        lines += ["", f"Exact differences {pols[0]} - {pols[1]}: "
+                  + ", ".join(f"{q} {a[q] - b[q]:+.4g}" for q in ("outage_avg", "ber_avg", "capacity_avg"))]
+    lines += ["", "Figure: link_over_time.png. Table: table.csv."]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    scenario = load_scenario(args.scenario)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    policies = [p.strip() for p in args.policies.split(",") if p.strip()]
+    reports = run_reports(scenario, policies, args)
+    df = table(reports)
+    df.to_csv(out / "table.csv", index=False)
+    model = scenario.model
+    bps = model.breakpoints[1:] if is_time_varying(model) else np.zeros(0)
+    figure(reports, bps, out / "link_over_time.png")
+    (out / "report.md").write_text(report_text(scenario, reports, df), encoding="utf-8")
+    print(f"wrote {out / 'report.md'}, {out / 'table.csv'}, {out / 'link_over_time.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
