@@ -94,6 +94,9 @@ class ExactReference:
         ``eps_N`` in continuous time and at ``dt`` (MFG policies only).
     best_response : BestResponse or None
         Agent 0's exact best response at ``dt`` when it is the deviator.
+    chaos : ndarray or None
+        With coupling and no deviator: ``E|x^k_t - y^k_t|^2`` on the Euler grid
+        (:func:`beamswarm.exact.exact_chaos`).
     """
 
     discrete: object
@@ -103,6 +106,7 @@ class ExactReference:
     exploitability: float | None
     exploitability_discrete: float | None
     best_response: object | None = None
+    chaos: np.ndarray | None = None
 
     @property
     def gap(self) -> float:
@@ -114,9 +118,10 @@ class ExactReference:
         return self.continuous.J_population - self.limit_continuous.J_population
 
 
-def exact_reference(model, policy, *, n_agents, steps, deviator=None, exploitability=True) -> ExactReference:
+def exact_reference(model, policy, *, n_agents, steps, deviator=None, exploitability=True,
+                    coupling=False) -> ExactReference:
     """Exact values for a run (see :class:`ExactReference`); ``deviator`` may be :data:`BEST_RESPONSE`."""
-    from .exact import best_response, exact_cost
+    from .exact import best_response, exact_chaos, exact_cost
     from .exact import exploitability as eps_of
 
     pop = resolve_policy(model, policy)
@@ -136,6 +141,7 @@ def exact_reference(model, policy, *, n_agents, steps, deviator=None, exploitabi
         limit_discrete=exact_cost(model, pop, n_agents=math.inf, steps=steps),
         limit_continuous=exact_cost(model, pop, n_agents=math.inf),
         exploitability=eps, exploitability_discrete=eps_disc, best_response=br,
+        chaos=exact_chaos(model, pop, n_agents=n_agents, steps=steps) if coupling and deviator is None else None,
     )
 
 
@@ -332,7 +338,8 @@ def make_checks(res, ref: ExactReference, state_names) -> tuple:
 
     Always the per-agent average cost and the empirical mean at ``T`` (per component); agent
     0's cost when it deviates; ``|theta_T|^2`` and the power factor at ``T`` when the run kept
-    its per-replicate paths; the pathwise cost gap with coupling and no deviator.
+    its per-replicate paths; the pathwise cost gap and the chaos distance ``E|x_T - y_T|^2``
+    with coupling and no deviator.
     """
     ex = ref.discrete
     checks = [Check.of("cost", res.cost, ex.J_population)]
@@ -345,6 +352,8 @@ def make_checks(res, ref: ExactReference, state_names) -> tuple:
         checks.append(Check.of("power_T", res.power_paths[:, -1], ex.attenuation[-1]))
     if res.coupling and res.deviator is None:
         checks.append(Check.of("cost_gap", res.cost_gap, ref.gap))
+        if ref.chaos is not None:
+            checks.append(Check.of("chaos_T", res.chaos_T_replicates, ref.chaos[-1]))
     return tuple(checks)
 
 
@@ -393,7 +402,7 @@ def compare(model, policy=None, *, n_agents, replicates, steps=None, rng=None, d
     steps = simulation_steps(steps)
     pop = resolve_policy(model, default_policy(model) if policy is None else policy)
     label = BEST_RESPONSE if isinstance(deviator, str) and deviator == BEST_RESPONSE else pop.name
-    ref = exact_reference(model, pop, n_agents=n_agents, steps=steps, deviator=deviator)
+    ref = exact_reference(model, pop, n_agents=n_agents, steps=steps, deviator=deviator, coupling=coupling)
     dev = ref.best_response.policy if ref.best_response is not None else deviator
     res = simulate(model, pop, n_agents=n_agents, replicates=replicates, steps=steps, rng=rng, threads=threads,
                    coupling=coupling, deviator=dev, progress=progress, save_every=save_every)

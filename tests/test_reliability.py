@@ -72,3 +72,40 @@ def test_solve_plot_paths(tmp_path):
                      (tmp_path, "is a folder")):
         code, _, err = cli("solve", scen, "--plot", bad)
         assert code == 2 and why in err and len(err.strip().splitlines()) == 1, err
+
+
+def _scalar_common_noise():
+    from beamswarm.model import LQModel
+
+    return LQModel(A=[[0.5]], B=[[1.0]], Gamma=[[0.3]], D=[[0.4]], D0=[[0.3]], Q=[[1.0]], Qbar=[[0.5]], Q_T=[[1.0]],
+                   Qbar_T=[[0.5]], R=[[1.0]], S=[[1.0]], S_T=[[1.0]], x0=[1.0], Sigma0=[[0.25]], T=1.0, C=[[1.0]],
+                   name="scalar-common")
+
+
+def test_chaos_agrees_with_its_exact_value_at_dt():
+    """The engine's chaos E|x_T - twin_T|^2 against its exact Euler value (beamswarm.exact.exact_chaos)
+    for every shipped scenario and a scalar model with common noise: z-tests with the replicates'
+    standard error, Bonferroni over the cases at family level 0.01, seeds in the message. (That
+    the engine's chaos is the distance of the final states, never negative, is
+    tests/test_engine.py::test_chaos_is_the_distance_of_the_final_states.)"""
+    from beamswarm.engine import simulate
+    from beamswarm.exact import exact_chaos
+    from beamswarm.policy import default_policy
+    from beamswarm.stats import z_quantile
+    from conftest import SCENARIOS
+
+    cases = [(p.stem, load_scenario(p).model) for p in SCENARIOS] + [("scalar-common", _scalar_common_noise())]
+    z_crit = z_quantile(1.0 - 0.01 / len(cases))
+    for seed, (name, model) in enumerate(cases, start=31):
+        pol = default_policy(model)
+        res = simulate(model, pol, n_agents=5, replicates=400, steps=40, rng=seed, coupling=True)
+        c = res.chaos_T_replicates
+        exact = exact_chaos(model, pol, n_agents=5, steps=40)[-1]
+        assert np.all(c >= 0.0), f"{name} seed {seed}: negative chaos"
+        z = (c.mean() - exact) / (c.std(ddof=1) / np.sqrt(c.size))
+        assert abs(z) <= z_crit, f"{name} seed {seed}: chaos {c.mean():.6g} vs exact {exact:.6g}, z = {z:.2f}"
+    # in the limit the others' mean is the limit mean: zero up to rounding (machine epsilon squared
+    # relative to the finite-N distance, since e is a difference of equal recursions)
+    model = cases[0][1]
+    at_inf = exact_chaos(model, "mfg", n_agents=float("inf"), steps=10)[-1]
+    assert abs(at_inf) <= np.finfo(float).eps * exact_chaos(model, "mfg", n_agents=5, steps=10)[-1]

@@ -16,6 +16,7 @@
 Derivations: docs/finite_n.md.
 """
 
+from .chaos import exact_chaos
 from .best_response import BestResponse, best_response, exploitability
 from .moments import METHODS, ExactCost, exact_cost, gaussian_attenuation
 from .policy_offsets import OffsetError, offset_error
@@ -23,6 +24,7 @@ from .social import SocialOptimum, price_of_anarchy, social_optimum
 from .graph import GraphBestResponse, GraphExactCost, GraphExploitability, graph_best_response, graph_exact_cost, graph_exploitability  # noqa: E501
 
 __all__ = [
+    "exact_chaos",
     "METHODS", "ExactCost", "exact_cost", "gaussian_attenuation",
     "BestResponse", "best_response", "exploitability",
     "OffsetError", "offset_error",
