@@ -393,13 +393,15 @@ def compare(model, policy=None, *, n_agents, replicates, steps=None, rng=None, d
     Comparison
     """
     from .defaults import simulation_steps
-    from .engine import simulate
+    from .engine import check_size, simulate
 
     if not 0.0 < float(alpha) < 1.0:
         raise ModelError(f"alpha: expected a level in (0, 1), got {alpha!r}")
     if isinstance(replicates, int) and not isinstance(replicates, bool) and replicates < 2:
         raise ModelError(f"replicates: a comparison needs at least 2 replicates (standard errors), got {replicates}")
     steps = simulation_steps(steps)
+    check_size(model, n_agents=n_agents, replicates=replicates, steps=steps, coupling=coupling, threads=threads,
+               save_every=save_every)
     pop = resolve_policy(model, default_policy(model) if policy is None else policy)
     label = BEST_RESPONSE if isinstance(deviator, str) and deviator == BEST_RESPONSE else pop.name
     ref = exact_reference(model, pop, n_agents=n_agents, steps=steps, deviator=deviator, coupling=coupling)

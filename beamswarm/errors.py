@@ -8,7 +8,14 @@ from __future__ import annotations
 
 
 class BeamswarmError(Exception):
-    """Base class of all errors beamswarm raises on purpose."""
+    """Base class of all errors beamswarm raises on purpose.
+
+    ``field`` names the argument the error is about, when there is one (the CLI names its flag).
+    """
+
+    def __init__(self, *args, field: str | None = None):
+        super().__init__(*args)
+        self.field = field
 
 
 class ModelError(BeamswarmError, ValueError):
@@ -25,3 +32,7 @@ class SolverError(BeamswarmError, RuntimeError):
 
 class SimulationError(BeamswarmError, RuntimeError):
     """A Monte Carlo run was given bad sizes or overflowed."""
+
+
+class SizeError(SimulationError, MemoryError):
+    """A computation would need more memory than the machine has; nothing was allocated."""

@@ -109,3 +109,30 @@ def test_chaos_agrees_with_its_exact_value_at_dt():
     model = cases[0][1]
     at_inf = exact_chaos(model, "mfg", n_agents=float("inf"), steps=10)[-1]
     assert abs(at_inf) <= np.finfo(float).eps * exact_chaos(model, "mfg", n_agents=5, steps=10)[-1]
+
+
+def test_an_unstable_euler_step_is_an_error_not_a_number(tmp_path):
+    """A = 1000 at dt = 0.01: the explicit scheme explodes below the state bound (cost ~1e193); that
+    used to print a cost "+- inf" and exit 0. Now one line, naming the cause and the remedy."""
+    code, out, err = cli("simulate", variant(tmp_path, SCALAR, "A = 0.5", "A = 1000.0"), "--agents", 5,
+                         "--replicates", 20, "--steps", 100, "--seed", 1)
+    assert code == 2 and len(err.strip().splitlines()) == 1, out + err
+    assert "unstable at this step; use more steps" in err and "Warning" not in err
+
+
+@pytest.mark.parametrize("args,flag", [
+    (("simulate", "--agents", 10 ** 12, "--replicates", 2), "--agents"),
+    (("simulate", "--agents", 5, "--replicates", 2, "--steps", 10 ** 12), "--steps"),
+    (("simulate", "--agents", 5, "--replicates", 10 ** 12), "--replicates"),
+    (("solve", "--steps", 10 ** 12), "--steps"),
+    (("sweep", "--agents", 10 ** 12, "--replicates", 4, "--out", "OUT"), "--agents"),
+])
+def test_sizes_beyond_memory_are_refused_before_allocating(tmp_path, args, flag):
+    """Sizes whose arrays cannot fit (10^12 agents, steps or replicates: terabytes) are refused at
+    once in one line that names the flag and the estimate; a sweep creates nothing."""
+    command, *rest = args
+    rest = [str(tmp_path / "out") if a == "OUT" else a for a in rest]
+    code, _, err = cli(command, ROOT / "scenarios" / "paper.toml", *rest, timeout=60)
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert f"error: {flag} {10 ** 12}: " in err and "of memory" in err, err
+    assert not (tmp_path / "out").exists()

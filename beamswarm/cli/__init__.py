@@ -32,13 +32,28 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: Library argument names and the flags that set them, for error messages.
+FLAGS = {"n_agents": "--agents", "replicates": "--replicates", "steps": "--steps", "batch_size": "--batch-size",
+         "seed": "--seed", "threads": "--threads"}
+
+
+def _in_flags(exc) -> str:
+    """The error's message, with the library argument it starts with (``n_agents = 5: ...``)
+    written as the command-line flag (``--agents 5: ...``)."""
+    text = str(exc)
+    field = getattr(exc, "field", None)
+    if field in FLAGS and text.startswith(f"{field} = "):
+        return f"{FLAGS[field]} {text[len(field) + 3:]}"
+    return text
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
     except BeamswarmError as exc:
-        print(f"beamswarm {args.command}: error: {exc}", file=sys.stderr)
+        print(f"beamswarm {args.command}: error: {_in_flags(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print(f"beamswarm {args.command}: interrupted", file=sys.stderr)

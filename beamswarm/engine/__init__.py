@@ -9,6 +9,6 @@ synchronous coupling to the mean field limit.
 
 from ._rng import CHUNK
 from .result import SimulationResult, concat_results
-from .simulate import DEFAULT_STEPS, SimulationNoise, simulate
+from .simulate import DEFAULT_STEPS, SimulationNoise, check_size, simulate
 
-__all__ = ["simulate", "SimulationResult", "SimulationNoise", "concat_results", "CHUNK", "DEFAULT_STEPS"]
+__all__ = ["simulate", "check_size", "SimulationResult", "SimulationNoise", "concat_results", "CHUNK", "DEFAULT_STEPS"]

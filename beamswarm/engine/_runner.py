@@ -178,18 +178,37 @@ def _run_replicates(plan, streams_of, s_lo, s_hi, store, pool, threads, tick):
             f.result()
 
 
+#: A per-replicate cost beyond this is refused: its square (in the standard error) would overflow.
+COST_BOUND = 1e150
+
+
+def _instability(plan) -> str:
+    """Why a run diverged: the explicit Euler map's growth at this step, or the closed loop itself."""
+    Phi = np.asarray(plan.kernel_plan.Phi)
+    if Phi.size:
+        # the exact flow over one step grows by exp(lambda dt); a map that more than doubles the state
+        # every step is the explicit scheme's own instability (|1 + lambda dt| > 1 with lambda dt << -1 too)
+        rho = float(np.max(np.abs(np.linalg.eigvals(Phi))))
+        if rho > 2.0:
+            return (f"the explicit Euler map I + dt (A - B K) has spectral radius up to {rho:.3g} at dt = {plan.dt:.3g}: "
+                    f"the scheme is unstable at this step; use more steps")
+    return "the closed loop is unstable on [0, T]; reduce T or use more steps"
+
+
 def _check_status(plan, store, first_global):
     bad = np.flatnonzero(store.status >= 0)
     if bad.size:
         j = int(bad[0])
         i = int(store.status[j])
         raise SimulationError(
-            f"state overflowed at step {i} (t={i * plan.dt:.6g}) in replicate {first_global + j}: "
-            f"the closed loop is unstable; reduce T or the step"
+            f"state overflowed at step {i} (t={i * plan.dt:.6g}) in replicate {first_global + j}: {_instability(plan)}"
         )
-    finite = np.all(np.isfinite(store.scalars), axis=1)
-    if not np.all(finite):
-        j = int(np.flatnonzero(~finite)[0])
+    with np.errstate(invalid="ignore"):
+        ok = np.all(np.isfinite(store.scalars) & (np.abs(store.scalars) <= COST_BOUND), axis=1)
+    if not np.all(ok):
+        j = int(np.flatnonzero(~ok)[0])
+        worst = float(np.max(np.abs(store.scalars[j])))
         raise SimulationError(
-            f"cost overflowed in replicate {first_global + j}: the closed loop is unstable; reduce T or the step"
+            f"cost reached {worst:.3g} in replicate {first_global + j} (beyond {COST_BOUND:.0e}, where its statistics "
+            f"overflow): {_instability(plan)}"
         )

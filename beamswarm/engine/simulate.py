@@ -49,6 +49,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import budget
 from ..defaults import SIMULATION_STEPS
 from ..errors import SimulationError
 from ..policy import resolve_policy
@@ -121,6 +122,29 @@ def _check_noise(noise, model, R, n_steps, N):
 
 
 # --------------------------------------------------------------------------- public entry point
+def check_size(model, *, n_agents, replicates, steps, coupling=False, threads=1, save_every=None,
+               injected=False) -> None:
+    """Refuse a run whose arrays would not fit in memory (:class:`~beamswarm.errors.SizeError`).
+
+    The largest arrays: per step the gains and bulk maps (``steps``); per agent the states of a
+    batch of replicates and their twins (``n_agents``); per replicate the costs, means and the
+    kept save-grid paths (``replicates``); given noise is the caller's own.
+    """
+    n_agents = _count("n_agents", n_agents, 2)
+    replicates = _count("replicates", replicates, 1)
+    steps = _count("steps", steps, 1)
+    n, m = model.n, model.m
+    no = n - int(sum(bool(s) for s in model.shared))
+    every = max(1, steps // 50) if save_every is None else save_every
+    saves = steps // every + 2
+    per_step = 8 * (2 * m * (2 * n + 1) + 2 * no * no + 2 * no * no)
+    agents_batch = 8 * no * (2 if coupling else 1) * max(1, threads) * max(1, min(replicates, -(-4096 // n_agents)))
+    per_replicate = 8 * (16 + 3 * n) + min(8 * saves * (2 * n + 3), 8 * 2 ** 22 // max(1, replicates))
+    budget.check("the Monte Carlo run", {"steps": steps * per_step, "n_agents": n_agents * agents_batch,
+                                          "replicates": replicates * per_replicate},
+                 {"steps": steps, "n_agents": n_agents, "replicates": replicates})
+
+
 def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threads=1, deviator=None,
              coupling=False, save_every=None, noise=None, replicate_offset=0, progress=False,
              return_final_states=False) -> SimulationResult:
@@ -193,6 +217,8 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
         raise SimulationError(
             f"return_final_states: {R} x {N} x {model.n} states are too many to keep (limit 2**27 values)"
         )
+    check_size(model, n_agents=N, replicates=R, steps=n_steps, coupling=coupling, threads=threads,
+               save_every=every, injected=injected)
     plan = _Plan(model, policy, deviator, N, n_steps, every, coupling, injected)
     t_start = time.perf_counter()
 

@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import budget
 from .._ivp import integrate
 from ..errors import ModelError, SolverError
 from ..policy import AffinePolicy, resolve_policy
@@ -277,6 +278,9 @@ def _continuous(model, cp: Coupled, pop, dev, times) -> ExactCost:
 def _euler(model, cp: Coupled, pop, dev, steps: int) -> ExactCost:
     n, T, R, B = model.n, model.T, model.R, model.B
     n2 = 2 * n
+    # the moments on the whole grid, the gains twice and the outputs assembled from them
+    budget.check("the exact Euler moments", {"steps": 8 * (steps + 1) * (3 * (n2 + n2 * n2 + n * n) + 6 * model.m * n)},
+                 {"steps": steps})
     dt = T / steps
     times = np.arange(steps + 1) * dt
     Kp, Lp, kp = (_w(g) for g in pop.sample(times[:-1]))

@@ -67,6 +67,7 @@ import numpy as np
 from scipy.integrate import trapezoid
 
 from .. import defaults
+from .. import budget
 from ..errors import SolverError
 from ..tables import LongTable
 from . import _discrete
@@ -363,6 +364,9 @@ def solve(model, *, concept: str, method: str = "decoupling", steps: int | None 
     K = defaults.solver_steps(steps)
     if K < 2:
         raise SolverError(f"steps: expected an integer >= 2, got {steps!r}")
+    # grid arrays of phi, eta, chi and the method's work arrays (Newton's banded Jacobian the largest)
+    n = model.n
+    budget.check(f"the {method} solve", {"steps": 8 * (K + 1) * (40 * n * n + 20 * n)}, {"steps": K})
     times = np.linspace(0.0, model.T, K + 1)
     out = entry.function(model, concept, times, decoupling_solution(model, concept), **options)
     J = sum(out.J_parts.values())

@@ -164,6 +164,14 @@ class SweepPlan:
         return [(N, b) for N in self.agents for b in range(self.batches)]
 
 
+def check_plan_size(model, plan: "SweepPlan") -> None:
+    """Refuse, before anything is created, a sweep whose largest unit would not fit in memory."""
+    from ..engine import check_size
+
+    for N in plan.agents:
+        check_size(model, n_agents=N, replicates=plan.batch_size, steps=plan.steps, coupling=True, save_every=1)
+
+
 def run_batch(model, policy, plan: SweepPlan, N: int, b: int, *, threads: int = 1) -> dict:
     """Simulate one unit ``(N, b)`` with synchronous coupling; the per-replicate numbers it keeps."""
     from ..engine import simulate

@@ -26,7 +26,8 @@ from __future__ import annotations
 import concurrent.futures as cf
 
 from ..policy import default_policy, resolve_policy
-from .core import ExactColumns, SweepError, SweepPlan, assemble, compute_unit, model_fingerprint, unit_key
+from .core import (ExactColumns, SweepError, SweepPlan, assemble, check_plan_size, compute_unit, model_fingerprint,
+                   unit_key)
 
 
 def run_units(model, policy, plan: SweepPlan, units, *, executor=None, client=None, retries: int = 0,
@@ -188,6 +189,7 @@ def sweep(model, policy=None, *, n_agents, replicates, steps=None, seed=0, batch
     plan = SweepPlan.make(agents=n_agents, replicates=replicates, steps=simulation_steps(steps), seed=seed,
                           policy=default_policy(model) if policy is None else policy, batch_size=batch_size,
                           n_states=model.n)
+    check_plan_size(model, plan)
     pol = resolve_policy(model, plan.policy)
     exact = ExactColumns(model, pol, plan.steps)
     done = {}

@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .core import BATCH_KEYS, COLUMNS, ExactColumns, SweepError, SweepPlan, assemble, model_fingerprint
+from .core import BATCH_KEYS, COLUMNS, ExactColumns, SweepError, SweepPlan, assemble, check_plan_size, model_fingerprint
 from .execute import progress_bar, run_units
 
 FORMAT = 2
@@ -268,6 +268,7 @@ def run_sweep(model, *, n_agents, replicates, out, policy=None, steps=None, seed
     plan = SweepPlan.make(agents=n_agents, replicates=replicates, steps=simulation_steps(steps), seed=seed,
                           policy=default_policy(model) if policy is None else policy, batch_size=batch_size,
                           n_states=model.n)
+    check_plan_size(model, plan)
     if plan.seed < 0:
         raise SweepError(f"seed: expected a non-negative integer, got {plan.seed}")
     pol = resolve_policy(model, plan.policy)
