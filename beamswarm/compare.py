@@ -347,9 +347,10 @@ def make_checks(res, ref: ExactReference, state_names) -> tuple:
         checks.append(Check.of("cost_agent0", res.cost_agent0, ex.J_agent0))
     for j, name in enumerate(state_names):
         checks.append(Check.of("mean_T", res.mean_T[:, j], ex.mean[-1, j], component=name))
-    if res.theta_sq_paths is not None:
+    if res.theta_sq_paths is not None and res.output_map.shape[0] > 0:
         checks.append(Check.of("theta_sq_T", res.theta_sq_paths[:, -1], ex.theta_msq[-1]))
-        checks.append(Check.of("power_T", res.power_paths[:, -1], ex.attenuation[-1]))
+        if not np.isnan(res.power_mean[-1]):      # NaN: the model has no divergence
+            checks.append(Check.of("power_T", res.power_paths[:, -1], ex.attenuation[-1]))
     if res.coupling and res.deviator is None:
         checks.append(Check.of("cost_gap", res.cost_gap, ref.gap))
         if ref.chaos is not None:

@@ -639,3 +639,16 @@ def test_analysis_script_smoke(monkeypatch, capsys):
         runpy.run_path(str(script), run_name="__main__")
     assert exc.value.code == 0
     assert "engine benchmark" in capsys.readouterr().out
+
+
+def test_a_model_without_outputs_runs_and_reports_no_tracking_metrics():
+    """C and divergence absent (p = 0): the kernels handle the empty output (also under
+    NUMBA_BOUNDSCHECK in CI); tracking error and power are NaN, costs match the same model with C."""
+    with_c = paper(D=np.zeros((2, 1)))
+    bare = paper(D=np.zeros((2, 1)), C=None, divergence=None)
+    for coupling in (False, True):
+        a = simulate(with_c, "mfg", n_agents=5, replicates=3, steps=10, rng=SEED, coupling=coupling)
+        b = simulate(bare, "mfg", n_agents=5, replicates=3, steps=10, rng=SEED, coupling=coupling)
+        np.testing.assert_array_equal(a.cost, b.cost, err_msg=f"seed {SEED}")
+        assert b.theta_mean.shape == (b.save_times.size, 0)
+        assert np.all(np.isnan(b.theta_sq_mean)) and np.all(np.isnan(b.power_mean))

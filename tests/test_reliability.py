@@ -136,3 +136,45 @@ def test_sizes_beyond_memory_are_refused_before_allocating(tmp_path, args, flag)
     assert code == 2 and len(err.strip().splitlines()) == 1, err
     assert f"error: {flag} {10 ** 12}: " in err and "of memory" in err, err
     assert not (tmp_path / "out").exists()
+
+
+GENERIC = """
+name = "generic"
+description = "A generic LQ model: no optics."
+T = 1.0
+[model]
+A = [[0.0, 1.0], [-1.0, -0.2]]
+B = [[0.0], [1.0]]
+Gamma = [[0.0, 0.0], [0.1, 0.0]]
+D = [[0.0], [0.3]]
+[cost]
+Q = [[1.0, 0.0], [0.0, 0.5]]
+Qbar = [[0.2, 0.0], [0.0, 0.0]]
+Q_T = [[1.0, 0.0], [0.0, 0.0]]
+Qbar_T = [[0.0, 0.0], [0.0, 0.0]]
+R = 1.0
+[initial]
+x0 = [1.0, 0.0]
+"""
+
+
+def test_a_generic_model_needs_no_optics(tmp_path):
+    """No C and no divergence: solve, simulate (checked against exact, no tracking-error or power
+    metrics: null in JSON, not 0 or 1), sweep and plot work; link metrics are refused in one line."""
+    import json
+
+    path = tmp_path / "generic.toml"
+    path.write_text(GENERIC)
+    model = load_scenario(path).model
+    assert not model.has_tracking_error and not model.has_power_factor and model.C.shape == (0, 2)
+    assert cli("solve", path)[0] == 0
+    code, out, err = cli("simulate", path, "--agents", 10, "--replicates", 100, "--steps", 30, "--seed", 5, "--json")
+    assert code == 0, err
+    d = json.loads(out)
+    assert d["theta_sq_T"] is None and d["power_T"] is None and d["consistent"], d["checks"]
+    assert {c["quantity"] for c in d["checks"]} == {"cost", "mean_T"}
+    assert cli("sweep", path, "--agents", "2,4,8", "--replicates", 20, "--steps", 10, "--out", tmp_path / "s",
+               "--plot")[0] == 0
+    code, _, err = cli("link", path, "--snr-db", 10, "--threshold", 0.5, "--agents", 4, "--replicates", 4,
+                       "--steps", 5)
+    assert code == 2 and "link metrics need C and divergence" in err and len(err.strip().splitlines()) == 1, err

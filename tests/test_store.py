@@ -187,3 +187,31 @@ def test_no_warning_on_a_clean_resume(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         run_sweep(model, out=tmp_path, **KW)
+
+
+@pytest.mark.parametrize("damage", ["header-only", "no-manifest", "wrong-columns", "table-is-folder",
+                                    "figure-is-folder"])
+def test_plot_of_a_damaged_folder_is_one_line(tmp_path, damage):
+    """plot on what a killed sweep leaves (a header-only table), a table without sweep.json, a
+    table with other columns, a folder where the table or a figure goes: one line, exit 2."""
+    import shutil
+
+    model = scenario_model("scalar")
+    out = tmp_path / "s"
+    run_sweep(model, out=out, **KW)
+    table = out / "sweep.csv"
+    if damage == "header-only":
+        table.write_text(table.read_text().splitlines()[0] + "\n")
+    elif damage == "no-manifest":
+        (out / "sweep.json").unlink()
+    elif damage == "wrong-columns":
+        table.write_text("a,b\n1,2\n")
+    elif damage == "table-is-folder":
+        table.unlink()
+        table.mkdir()
+    else:
+        (out / "gap_vs_N.png").mkdir()
+    p = subprocess.run([sys.executable, "-m", "beamswarm", "plot", str(out)], capture_output=True, text=True,
+                       cwd=ROOT, timeout=300)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr, p.stderr
+    shutil.rmtree(out)

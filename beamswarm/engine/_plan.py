@@ -61,7 +61,7 @@ class _Plan:
             self.init_F = np.ascontiguousarray(V[:, keep] * np.sqrt(lam[keep]))
         self.rank = self.init_F.shape[1]
         self.x0 = np.ascontiguousarray(model.x0, dtype=float)
-        self.pw = 2.0 / model.divergence ** 2
+        self.pw = model.power_rate
         # gains on the left points t_0 .. t_{steps-1}
         times = np.arange(steps) * dt
         self.policy_name = policy.name

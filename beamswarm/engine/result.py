@@ -183,7 +183,8 @@ class SimulationResult:
             lines.append(f"cost of agent 0   {self.cost_agent0_mean:.6g} +- {self.cost_agent0_stderr:.3g}")
         mean_T = np.mean(self.mean_T, axis=0)
         lines.append("mean at T         " + ", ".join(f"{k}={v:.6g}" for k, v in zip(self.state_names, mean_T)))
-        lines.append(f"power factor at T {self.power_mean[-1]:.6g}")
+        if not np.isnan(self.power_mean[-1]):
+            lines.append(f"power factor at T {self.power_mean[-1]:.6g}")
         if self.twin_cost is not None:
             lines.append(f"chaos at T        {self.chaos_T:.6g}  (E|x_T - twin_T|^2)")
             gap = self.cost_gap

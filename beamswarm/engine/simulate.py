@@ -122,6 +122,10 @@ def _check_noise(noise, model, R, n_steps, N):
 
 
 # --------------------------------------------------------------------------- public entry point
+def _undefined(values):
+    return None if values is None else np.full_like(values, np.nan)
+
+
 def check_size(model, *, n_agents, replicates, steps, coupling=False, threads=1, save_every=None,
                injected=False) -> None:
     """Refuse a run whose arrays would not fit in memory (:class:`~beamswarm.errors.SizeError`).
@@ -277,6 +281,14 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
     scalars = cat("scalars")
     mean_sum, outer_sum, tsq_sum, pw_sum, ch_sum = sums
     mean_avg = mean_sum / R
+    theta_sq, power = tsq_sum / R, pw_sum / R
+    theta_sq_paths = cat("theta_sq") if keep_paths else None
+    power_paths = cat("power") if keep_paths else None
+    # a model without an output map or a divergence has no tracking-error or power metrics: NaN, not 0 or 1
+    if not model.has_tracking_error:
+        theta_sq, theta_sq_paths = _undefined(theta_sq), _undefined(theta_sq_paths)
+    if not model.has_power_factor:
+        power, power_paths = _undefined(power), _undefined(power_paths)
     return SimulationResult(
         policy=plan.policy_name,
         deviator=plan.deviator_name,
@@ -299,11 +311,11 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
         mean_avg=mean_avg,
         mean_second=outer_sum / R,
         theta_mean=mean_avg @ model.C.T,
-        theta_sq_mean=tsq_sum / R,
-        power_mean=pw_sum / R,
+        theta_sq_mean=theta_sq,
+        power_mean=power,
         mean_paths=cat("mean_path") if keep_paths else None,
-        theta_sq_paths=cat("theta_sq") if keep_paths else None,
-        power_paths=cat("power") if keep_paths else None,
+        theta_sq_paths=theta_sq_paths,
+        power_paths=power_paths,
         twin_cost=scalars[:, 2].copy() if coupling else None,
         twin_cost_agent0=scalars[:, 3].copy() if coupling else None,
         chaos_T_replicates=scalars[:, 4].copy() if coupling else None,

@@ -242,7 +242,7 @@ class GraphExactCost:
 
 
 def _finish(model, *, J, times, mean, mean_cov, eta, theta_msq, th_mean_T, th_cov_T, **info) -> GraphExactCost:
-    a = 2.0 / model.divergence ** 2
+    a = model.power_rate
     msq_T = np.sum(th_mean_T ** 2, axis=1) + np.trace(th_cov_T, axis1=1, axis2=2)
     att_T = gaussian_attenuation(a, th_mean_T, th_cov_T)
     mean_error = np.sum((mean - eta) ** 2, axis=1) + np.trace(mean_cov, axis1=1, axis2=2)

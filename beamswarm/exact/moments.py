@@ -199,7 +199,7 @@ def _assemble(model, cp: Coupled, times, mu, P, Y, eta, J0, J1, **info) -> Exact
     S1 = np.einsum("ij,tjk,lk->til", C, cov1, C)
     msq0 = np.sum(th0 ** 2, axis=1) + np.trace(S0, axis1=1, axis2=2)
     msq1 = np.sum(th1 ** 2, axis=1) + np.trace(S1, axis1=1, axis2=2)
-    a = 2.0 / model.divergence ** 2
+    a = model.power_rate
     att0 = gaussian_attenuation(a, th0, S0)
     att1 = gaussian_attenuation(a, th1, S1)
     theta_mean = w0 * th0 + (1.0 - w0) * th1

@@ -102,6 +102,13 @@ class ThetaLaw:
         return bool(np.allclose(m0, m1, rtol=rtol, atol=0) and np.allclose(S0, S1, rtol=rtol, atol=0))
 
 
+def require_optics(model) -> None:
+    """Link metrics need the tracking-error output ``C`` and the beam ``divergence``."""
+    if not model.has_power_factor:
+        missing = "C (the tracking-error output)" if not model.has_tracking_error else "divergence"
+        raise ModelError(f"model '{model.name}' has no {missing}: link metrics need C and divergence")
+
+
 def theta_law(model, exact) -> ThetaLaw:
     """The exact Gaussian laws of ``theta = C x`` from exact finite-N moments.
 
@@ -118,6 +125,7 @@ def theta_law(model, exact) -> ThetaLaw:
         Agent 0: ``N(C mu_xi[:n], C P[:n, :n] C')``; any other agent:
         ``N(C mu_xi[n:], C (P[n:, n:] + Y) C')``.
     """
+    require_optics(model)
     n, C = model.n, np.asarray(model.C, dtype=float)
     mu, P, Y = exact.xi_mean, exact.xi_cov, exact.deviation_cov
     if mu.shape[-1] != 2 * n or Y.shape[-1] != n:

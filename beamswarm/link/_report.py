@@ -425,6 +425,9 @@ def link_report(model, policy=None, *, n_agents, replicates, steps, tau, snr_db,
     -------
     LinkReport
     """
+    from ._law import require_optics
+
+    require_optics(model)
     from ..compare import default_policy
 
     t0 = _time.perf_counter()

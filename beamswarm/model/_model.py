@@ -121,10 +121,12 @@ class LQModel:
         Mean (n,) and covariance (n, n) of the iid Gaussian initial states.
     T : float
         Horizon, > 0.
-    C : array_like
-        (p, n) output map of the tracking error ``theta = C x``.
-    divergence : float
-        Beam divergence angle of the attenuation factor ``exp(-2|theta|^2/divergence^2)``.
+    C : array_like, optional
+        (p, n) output map of the tracking error ``theta = C x``; absent (a generic LQ model, no
+        optics) means no tracking-error metrics (stored as a (0, n) map).
+    divergence : float, optional
+        Beam divergence angle of the attenuation factor ``exp(-2|theta|^2/divergence^2)``;
+        absent means no power-factor metrics.
     shared : tuple of bool
         ``shared[i]`` marks state ``i`` as one process common to all agents (the shared LoS).
         Validation checks it is consistent: such a state is driven only by shared states and
@@ -148,8 +150,8 @@ class LQModel:
     x0: np.ndarray
     Sigma0: np.ndarray
     T: float
-    C: np.ndarray
-    divergence: float = 1.0
+    C: np.ndarray | None = None
+    divergence: float | None = None
     shared: tuple = ()
     name: str = "model"
     state_names: tuple = field(default=())
@@ -186,7 +188,8 @@ class LQModel:
             "x0": _as_vector("x0", self.x0, n),
             "Sigma0": _as_matrix("Sigma0", self.Sigma0, sq),
         }
-        C = _as_matrix("C", np.atleast_2d(np.array(self.C, dtype=float)))
+        C = (np.zeros((0, n)) if self.C is None or np.size(self.C) == 0
+             else _as_matrix("C", np.atleast_2d(np.array(self.C, dtype=float))))
         if C.shape[1] != n:
             raise ModelError(f"field 'C': expected shape (p, {n}), got {C.shape}")
         values["C"] = C
@@ -200,12 +203,15 @@ class LQModel:
         if not np.isfinite(T) or T <= 0:
             raise ModelError(f"field 'T': expected a positive finite horizon, got {self.T!r}")
         values["T"] = T
-        try:
-            div = float(self.divergence)
-        except (TypeError, ValueError) as exc:
-            raise ModelError(f"field 'divergence': expected a positive number, got {self.divergence!r}") from exc
-        if not np.isfinite(div) or div <= 0:
-            raise ModelError(f"field 'divergence': expected a positive finite angle, got {self.divergence!r}")
+        if self.divergence is None:
+            div = None
+        else:
+            try:
+                div = float(self.divergence)
+            except (TypeError, ValueError) as exc:
+                raise ModelError(f"field 'divergence': expected a positive number, got {self.divergence!r}") from exc
+            if not np.isfinite(div) or div <= 0:
+                raise ModelError(f"field 'divergence': expected a positive finite angle, got {self.divergence!r}")
         values["divergence"] = div
         shared = tuple(bool(s) for s in self.shared) if len(self.shared) else (False,) * n
         if len(shared) != n:
@@ -258,6 +264,21 @@ class LQModel:
     def q0(self) -> int:
         """Dimension of the common Brownian motion."""
         return self.D0.shape[1]
+
+    @property
+    def has_tracking_error(self) -> bool:
+        """Whether the model has a tracking-error output ``theta = C x`` (``C`` given)."""
+        return self.C.shape[0] > 0
+
+    @property
+    def has_power_factor(self) -> bool:
+        """Whether the power factor ``exp(-2|theta|^2/divergence^2)`` is defined (``C`` and ``divergence`` given)."""
+        return self.has_tracking_error and self.divergence is not None
+
+    @property
+    def power_rate(self) -> float:
+        """``a = 2 / divergence^2`` of the power factor ``exp(-a |theta|^2)``; 0 without a divergence."""
+        return 0.0 if self.divergence is None else 2.0 / self.divergence ** 2
 
     @property
     def has_common_noise(self) -> bool:

@@ -127,6 +127,10 @@ def _add_tracking_cost(Q: np.ndarray, C: np.ndarray, W: Any, *, name: str) -> np
     """``Q + C' W C``: the weight ``W`` on the tracking error ``theta = C x``, as a state weight."""
     if W is None:
         return Q
+    if C is None:
+        from ..errors import ModelError
+
+        raise ModelError(f"field '{name}': a weight on the tracking error needs the output map C")
     p = C.shape[0]
     W = _square(name, W, p)
     _check_psd(name, W)

@@ -351,7 +351,7 @@ def _optical(opt: _Table, cost: _Table, **common) -> LQModel:
 
 
 def _general(mod: _Table, cost: _Table, *, name, T, x0, Sigma0) -> LQModel:
-    mod.check_keys(("A", "B", "Gamma", "C", "divergence"), ("D", "rho", "D0", "rho0", "shared", "state_names"))
+    mod.check_keys(("A", "B", "Gamma"), ("C", "divergence", "D", "rho", "D0", "rho0", "shared", "state_names"))
     D, rho = mod.one_of("D", "rho", required=True)
     D0, rho0 = mod.one_of("D0", "rho0", required=False)
     A = _square("A", mod.matrix("A"))
@@ -361,7 +361,7 @@ def _general(mod: _Table, cost: _Table, *, name, T, x0, Sigma0) -> LQModel:
         D0 = noise_loading(_square("rho0", rho0, n), name="rho0")
     elif D0 is not None:
         D0 = _matrix("D0", D0, rows=n)
-    C = _matrix("C", mod.matrix("C"), cols=n, vector="row")
+    C = None if "C" not in mod.data else _matrix("C", mod.matrix("C"), cols=n, vector="row")
     w = {key: cost.matrix(key) for key in _COST + ("S", "S_T")}
     eye = np.eye(n)
     return LQModel(
@@ -382,7 +382,7 @@ def _general(mod: _Table, cost: _Table, *, name, T, x0, Sigma0) -> LQModel:
         Sigma0=np.zeros((n, n)) if Sigma0 is None else Sigma0,
         T=T,
         C=C,
-        divergence=mod.number("divergence"),
+        divergence=mod.number("divergence") if "divergence" in mod.data else None,
         shared=tuple(mod.list_of("shared", bool, "booleans") or ()),
         name=name,
         state_names=tuple(mod.list_of("state_names", str, "strings") or ()),

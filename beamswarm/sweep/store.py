@@ -70,6 +70,8 @@ def model_from_json(data: dict):
         kw[key] = tuple(kw.get(key, ()))
     for key in _MODEL_ARRAYS:
         kw[key] = np.asarray(kw[key], dtype=float)
+    if kw["C"].size == 0:      # a model without a tracking-error output
+        kw["C"] = None
     return LQModel(**kw)
 
 
@@ -365,16 +367,25 @@ def write_figures(result, out, *, prefix: str = "") -> list:
     """Save the figures of ``result`` as PNGs in ``out``; returns their paths."""
     from ..plotting import plot_sweep
 
+    import io
+
     out = Path(out)
     if not out.is_dir() or not os.access(out, os.W_OK):
         raise SweepError(f"{out}: not a writable folder for the figures")
+    if len(result.table) == 0:
+        raise SweepError(f"{out}: no finished point yet (the table has no rows); nothing to plot")
     import matplotlib.pyplot as plt
 
     paths = []
     for name, fig in plot_sweep(result).items():
         path = out / f"{prefix}{name}.png"
-        fig.savefig(path, dpi=120)
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=120)
         plt.close(fig)
+        try:
+            atomic_write_bytes(path, buf.getvalue())
+        except OSError as exc:
+            raise SweepError(f"{path}: cannot write the figure ({exc.strerror or exc})") from None
         paths.append(path)
     return paths
 
