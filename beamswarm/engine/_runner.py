@@ -186,12 +186,16 @@ def _instability(plan) -> str:
     """Why a run diverged: the explicit Euler map's growth at this step, or the closed loop itself."""
     Phi = np.asarray(plan.kernel_plan.Phi)
     if Phi.size:
-        # the exact flow over one step grows by exp(lambda dt); a map that more than doubles the state
-        # every step is the explicit scheme's own instability (|1 + lambda dt| > 1 with lambda dt << -1 too)
-        rho = float(np.max(np.abs(np.linalg.eigvals(Phi))))
-        if rho > 2.0:
-            return (f"the explicit Euler map I + dt (A - B K) has spectral radius up to {rho:.3g} at dt = {plan.dt:.3g}: "
-                    f"the scheme is unstable at this step; use more steps")
+        # An eigenvalue mu = 1 + lambda dt of the Euler map grows by |mu| per step where the exact
+        # flow grows by exp(Re lambda dt) = exp(Re mu - 1): the scheme is to blame where |mu| > 1
+        # exceeds that (a stiff, strongly damped closed loop), the closed loop itself otherwise.
+        mu = np.linalg.eigvals(Phi).ravel()
+        with np.errstate(over="ignore"):
+            euler = (np.abs(mu) > 1.0) & (np.abs(mu) > np.exp(mu.real - 1.0))
+        if np.any(euler):
+            rho = float(np.max(np.abs(mu[euler])))
+            return (f"the explicit Euler map I + dt (A - B K) has an eigenvalue of modulus {rho:.3g} at dt = "
+                    f"{plan.dt:.3g} where the exact flow decays: the scheme is unstable at this step; use more steps")
     return "the closed loop is unstable on [0, T]; reduce T or use more steps"
 
 
