@@ -215,3 +215,10 @@ def test_plot_of_a_damaged_folder_is_one_line(tmp_path, damage):
                        cwd=ROOT, timeout=300)
     assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr, p.stderr
     shutil.rmtree(out)
+
+
+def test_an_agents_list_with_an_empty_entry_is_refused(tmp_path):
+    code, _, err = subprocess.run([sys.executable, "-m", "beamswarm", "sweep", str(SCALAR), "--agents", "2,,5",
+                                   "--replicates", "4", "--out", str(tmp_path / "o")], capture_output=True,
+                                  text=True, cwd=ROOT).returncode, None, None
+    assert code == 2 and not (tmp_path / "o").exists()
