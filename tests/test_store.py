@@ -145,10 +145,9 @@ def test_leftover_temporary_files_are_not_batches(tmp_path):
 
 
 def test_validated_before_anything_is_created(tmp_path):
-    code, _, err = subprocess.run([sys.executable, "-m", "beamswarm", "sweep", str(SCALAR), "--agents", "2",
-                                   "--replicates", "4", "--seed", "-1", "--out", str(tmp_path / "new")],
-                                  capture_output=True, text=True, cwd=ROOT).returncode, None, None
-    assert code == 2 and not (tmp_path / "new").exists()
+    p = subprocess.run([sys.executable, "-m", "beamswarm", "sweep", str(SCALAR), "--agents", "2", "--replicates", "4",
+                        "--seed", "-1", "--out", str(tmp_path / "new")], capture_output=True, text=True, cwd=ROOT)
+    assert p.returncode == 2 and "--seed" in p.stderr and not (tmp_path / "new").exists(), p.stderr
 
 
 @pytest.mark.parametrize("case", ["out-is-file", "points-is-file", "empty-manifest", "list-manifest", "readonly"])
@@ -218,7 +217,6 @@ def test_plot_of_a_damaged_folder_is_one_line(tmp_path, damage):
 
 
 def test_an_agents_list_with_an_empty_entry_is_refused(tmp_path):
-    code, _, err = subprocess.run([sys.executable, "-m", "beamswarm", "sweep", str(SCALAR), "--agents", "2,,5",
-                                   "--replicates", "4", "--out", str(tmp_path / "o")], capture_output=True,
-                                  text=True, cwd=ROOT).returncode, None, None
-    assert code == 2 and not (tmp_path / "o").exists()
+    p = subprocess.run([sys.executable, "-m", "beamswarm", "sweep", str(SCALAR), "--agents", "2,,5",
+                        "--replicates", "4", "--out", str(tmp_path / "o")], capture_output=True, text=True, cwd=ROOT)
+    assert p.returncode == 2 and "no empty entry" in p.stderr and not (tmp_path / "o").exists(), p.stderr
