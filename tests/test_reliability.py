@@ -72,3 +72,109 @@ def test_solve_plot_paths(tmp_path):
                      (tmp_path, "is a folder")):
         code, _, err = cli("solve", scen, "--plot", bad)
         assert code == 2 and why in err and len(err.strip().splitlines()) == 1, err
+
+
+def _scalar_common_noise():
+    from beamswarm.model import LQModel
+
+    return LQModel(A=[[0.5]], B=[[1.0]], Gamma=[[0.3]], D=[[0.4]], D0=[[0.3]], Q=[[1.0]], Qbar=[[0.5]], Q_T=[[1.0]],
+                   Qbar_T=[[0.5]], R=[[1.0]], S=[[1.0]], S_T=[[1.0]], x0=[1.0], Sigma0=[[0.25]], T=1.0, C=[[1.0]],
+                   name="scalar-common")
+
+
+def test_chaos_agrees_with_its_exact_value_at_dt():
+    """The engine's chaos E|x_T - twin_T|^2 against its exact Euler value (beamswarm.exact.exact_chaos)
+    for every shipped scenario and a scalar model with common noise: z-tests with the replicates'
+    standard error, Bonferroni over the cases at family level 0.01, seeds in the message. (That
+    the engine's chaos is the distance of the final states, never negative, is
+    tests/test_engine.py::test_chaos_is_the_distance_of_the_final_states.)"""
+    from beamswarm.engine import simulate
+    from beamswarm.exact import exact_chaos
+    from beamswarm.policy import default_policy
+    from beamswarm.stats import z_quantile
+    from conftest import SCENARIOS
+
+    cases = [(p.stem, load_scenario(p).model) for p in SCENARIOS] + [("scalar-common", _scalar_common_noise())]
+    z_crit = z_quantile(1.0 - 0.01 / len(cases))
+    for seed, (name, model) in enumerate(cases, start=31):
+        pol = default_policy(model)
+        res = simulate(model, pol, n_agents=5, replicates=400, steps=40, rng=seed, coupling=True)
+        c = res.chaos_T_replicates
+        exact = exact_chaos(model, pol, n_agents=5, steps=40)[-1]
+        assert np.all(c >= 0.0), f"{name} seed {seed}: negative chaos"
+        z = (c.mean() - exact) / (c.std(ddof=1) / np.sqrt(c.size))
+        assert abs(z) <= z_crit, f"{name} seed {seed}: chaos {c.mean():.6g} vs exact {exact:.6g}, z = {z:.2f}"
+    # in the limit the others' mean is the limit mean: zero up to rounding (machine epsilon squared
+    # relative to the finite-N distance, since e is a difference of equal recursions)
+    model = cases[0][1]
+    at_inf = exact_chaos(model, "mfg", n_agents=float("inf"), steps=10)[-1]
+    assert abs(at_inf) <= np.finfo(float).eps * exact_chaos(model, "mfg", n_agents=5, steps=10)[-1]
+
+
+def test_an_unstable_euler_step_is_an_error_not_a_number(tmp_path):
+    """A = 1000 at dt = 0.01: the explicit scheme explodes below the state bound (cost ~1e193); that
+    used to print a cost "+- inf" and exit 0. Now one line, naming the cause and the remedy."""
+    code, out, err = cli("simulate", variant(tmp_path, SCALAR, "A = 0.5", "A = 1000.0"), "--agents", 5,
+                         "--replicates", 20, "--steps", 100, "--seed", 1)
+    assert code == 2 and len(err.strip().splitlines()) == 1, out + err
+    assert "unstable at this step; use more steps" in err and "Warning" not in err
+
+
+@pytest.mark.parametrize("args,flag", [
+    (("simulate", "--agents", 10 ** 12, "--replicates", 2), "--agents"),
+    (("simulate", "--agents", 5, "--replicates", 2, "--steps", 10 ** 12), "--steps"),
+    (("simulate", "--agents", 5, "--replicates", 10 ** 12), "--replicates"),
+    (("solve", "--steps", 10 ** 12), "--steps"),
+    (("sweep", "--agents", 10 ** 12, "--replicates", 4, "--out", "OUT"), "--agents"),
+])
+def test_sizes_beyond_memory_are_refused_before_allocating(tmp_path, args, flag):
+    """Sizes whose arrays cannot fit (10^12 agents, steps or replicates: terabytes) are refused at
+    once in one line that names the flag and the estimate; a sweep creates nothing."""
+    command, *rest = args
+    rest = [str(tmp_path / "out") if a == "OUT" else a for a in rest]
+    code, _, err = cli(command, ROOT / "scenarios" / "paper.toml", *rest, timeout=60)
+    assert code == 2 and len(err.strip().splitlines()) == 1, err
+    assert f"error: {flag} {10 ** 12}: " in err and "of memory" in err, err
+    assert not (tmp_path / "out").exists()
+
+
+GENERIC = """
+name = "generic"
+description = "A generic LQ model: no optics."
+T = 1.0
+[model]
+A = [[0.0, 1.0], [-1.0, -0.2]]
+B = [[0.0], [1.0]]
+Gamma = [[0.0, 0.0], [0.1, 0.0]]
+D = [[0.0], [0.3]]
+[cost]
+Q = [[1.0, 0.0], [0.0, 0.5]]
+Qbar = [[0.2, 0.0], [0.0, 0.0]]
+Q_T = [[1.0, 0.0], [0.0, 0.0]]
+Qbar_T = [[0.0, 0.0], [0.0, 0.0]]
+R = 1.0
+[initial]
+x0 = [1.0, 0.0]
+"""
+
+
+def test_a_generic_model_needs_no_optics(tmp_path):
+    """No C and no divergence: solve, simulate (checked against exact, no tracking-error or power
+    metrics: null in JSON, not 0 or 1), sweep and plot work; link metrics are refused in one line."""
+    import json
+
+    path = tmp_path / "generic.toml"
+    path.write_text(GENERIC)
+    model = load_scenario(path).model
+    assert not model.has_tracking_error and not model.has_power_factor and model.C.shape == (0, 2)
+    assert cli("solve", path)[0] == 0
+    code, out, err = cli("simulate", path, "--agents", 10, "--replicates", 100, "--steps", 30, "--seed", 5, "--json")
+    assert code == 0, err
+    d = json.loads(out)
+    assert d["theta_sq_T"] is None and d["power_T"] is None and d["consistent"], d["checks"]
+    assert {c["quantity"] for c in d["checks"]} == {"cost", "mean_T"}
+    assert cli("sweep", path, "--agents", "2,4,8", "--replicates", 20, "--steps", 10, "--out", tmp_path / "s",
+               "--plot")[0] == 0
+    code, _, err = cli("link", path, "--snr-db", 10, "--threshold", 0.5, "--agents", 4, "--replicates", 4,
+                       "--steps", 5)
+    assert code == 2 and "link metrics need C and divergence" in err and len(err.strip().splitlines()) == 1, err

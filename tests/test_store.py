@@ -145,10 +145,9 @@ def test_leftover_temporary_files_are_not_batches(tmp_path):
 
 
 def test_validated_before_anything_is_created(tmp_path):
-    code, _, err = subprocess.run([sys.executable, "-m", "beamswarm", "sweep", str(SCALAR), "--agents", "2",
-                                   "--replicates", "4", "--seed", "-1", "--out", str(tmp_path / "new")],
-                                  capture_output=True, text=True, cwd=ROOT).returncode, None, None
-    assert code == 2 and not (tmp_path / "new").exists()
+    p = subprocess.run([sys.executable, "-m", "beamswarm", "sweep", str(SCALAR), "--agents", "2", "--replicates", "4",
+                        "--seed", "-1", "--out", str(tmp_path / "new")], capture_output=True, text=True, cwd=ROOT)
+    assert p.returncode == 2 and "--seed" in p.stderr and not (tmp_path / "new").exists(), p.stderr
 
 
 @pytest.mark.parametrize("case", ["out-is-file", "points-is-file", "empty-manifest", "list-manifest", "readonly"])
@@ -187,3 +186,37 @@ def test_no_warning_on_a_clean_resume(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         run_sweep(model, out=tmp_path, **KW)
+
+
+@pytest.mark.parametrize("damage", ["header-only", "no-manifest", "wrong-columns", "table-is-folder",
+                                    "figure-is-folder"])
+def test_plot_of_a_damaged_folder_is_one_line(tmp_path, damage):
+    """plot on what a killed sweep leaves (a header-only table), a table without sweep.json, a
+    table with other columns, a folder where the table or a figure goes: one line, exit 2."""
+    import shutil
+
+    model = scenario_model("scalar")
+    out = tmp_path / "s"
+    run_sweep(model, out=out, **KW)
+    table = out / "sweep.csv"
+    if damage == "header-only":
+        table.write_text(table.read_text().splitlines()[0] + "\n")
+    elif damage == "no-manifest":
+        (out / "sweep.json").unlink()
+    elif damage == "wrong-columns":
+        table.write_text("a,b\n1,2\n")
+    elif damage == "table-is-folder":
+        table.unlink()
+        table.mkdir()
+    else:
+        (out / "gap_vs_N.png").mkdir()
+    p = subprocess.run([sys.executable, "-m", "beamswarm", "plot", str(out)], capture_output=True, text=True,
+                       cwd=ROOT, timeout=300)
+    assert p.returncode == 2 and len(p.stderr.strip().splitlines()) == 1 and "Traceback" not in p.stderr, p.stderr
+    shutil.rmtree(out)
+
+
+def test_an_agents_list_with_an_empty_entry_is_refused(tmp_path):
+    p = subprocess.run([sys.executable, "-m", "beamswarm", "sweep", str(SCALAR), "--agents", "2,,5",
+                        "--replicates", "4", "--out", str(tmp_path / "o")], capture_output=True, text=True, cwd=ROOT)
+    assert p.returncode == 2 and "no empty entry" in p.stderr and not (tmp_path / "o").exists(), p.stderr

@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import budget
 from .._ivp import integrate
 from ..errors import ModelError, SolverError
 from ..policy import AffinePolicy, resolve_policy
@@ -199,7 +200,7 @@ def _assemble(model, cp: Coupled, times, mu, P, Y, eta, J0, J1, **info) -> Exact
     S1 = np.einsum("ij,tjk,lk->til", C, cov1, C)
     msq0 = np.sum(th0 ** 2, axis=1) + np.trace(S0, axis1=1, axis2=2)
     msq1 = np.sum(th1 ** 2, axis=1) + np.trace(S1, axis1=1, axis2=2)
-    a = 2.0 / model.divergence ** 2
+    a = model.power_rate
     att0 = gaussian_attenuation(a, th0, S0)
     att1 = gaussian_attenuation(a, th1, S1)
     theta_mean = w0 * th0 + (1.0 - w0) * th1
@@ -291,6 +292,9 @@ def _continuous(model, cp: Coupled, pop, dev, times) -> ExactCost:
 def _euler(model, cp: Coupled, pop, dev, steps: int) -> ExactCost:
     n, T = model.n, model.T
     n2 = 2 * n
+    # the moments on the whole grid, the gains twice and the outputs assembled from them
+    budget.check("the exact Euler moments", {"steps": 8 * (steps + 1) * (3 * (n2 + n2 * n2 + n * n) + 6 * model.m * n)},
+                 {"steps": steps})
     dt = T / steps
     times = np.arange(steps + 1) * dt
     Kp, Lp, kp = (_w(g) for g in pop.sample(times[:-1]))

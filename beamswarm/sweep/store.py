@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .core import BATCH_KEYS, COLUMNS, ExactColumns, SweepError, SweepPlan, assemble, model_fingerprint
+from .core import BATCH_KEYS, COLUMNS, ExactColumns, SweepError, SweepPlan, assemble, check_plan_size, model_fingerprint
 from .execute import progress_bar, run_units
 
 FORMAT = 2
@@ -70,6 +70,8 @@ def model_from_json(data: dict):
         kw[key] = tuple(kw.get(key, ()))
     for key in _MODEL_ARRAYS:
         kw[key] = np.asarray(kw[key], dtype=float)
+    if kw["C"].size == 0:      # a model without a tracking-error output
+        kw["C"] = None
     return LQModel(**kw)
 
 
@@ -268,6 +270,7 @@ def run_sweep(model, *, n_agents, replicates, out, policy=None, steps=None, seed
     plan = SweepPlan.make(agents=n_agents, replicates=replicates, steps=simulation_steps(steps), seed=seed,
                           policy=default_policy(model) if policy is None else policy, batch_size=batch_size,
                           n_states=model.n)
+    check_plan_size(model, plan)
     if plan.seed < 0:
         raise SweepError(f"seed: expected a non-negative integer, got {plan.seed}")
     pol = resolve_policy(model, plan.policy)
@@ -364,16 +367,25 @@ def write_figures(result, out, *, prefix: str = "") -> list:
     """Save the figures of ``result`` as PNGs in ``out``; returns their paths."""
     from ..plotting import plot_sweep
 
+    import io
+
     out = Path(out)
     if not out.is_dir() or not os.access(out, os.W_OK):
         raise SweepError(f"{out}: not a writable folder for the figures")
+    if len(result.table) == 0:
+        raise SweepError(f"{out}: no finished point yet (the table has no rows); nothing to plot")
     import matplotlib.pyplot as plt
 
     paths = []
     for name, fig in plot_sweep(result).items():
         path = out / f"{prefix}{name}.png"
-        fig.savefig(path, dpi=120)
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=120)
         plt.close(fig)
+        try:
+            atomic_write_bytes(path, buf.getvalue())
+        except OSError as exc:
+            raise SweepError(f"{path}: cannot write the figure ({exc.strerror or exc})") from None
         paths.append(path)
     return paths
 
