@@ -21,6 +21,7 @@ from beamswarm.meanfield.policy_cost import limit_cost
 from beamswarm.model import LQModel
 from beamswarm.policy import build_policy
 from beamswarm.tables import LONG_COLUMNS
+from beamswarm.model.timevar import is_time_varying
 from conftest import SCENARIOS, scenario_model
 
 SCENARIO_NAMES = [p.stem for p in SCENARIOS]
@@ -216,6 +217,8 @@ def test_decoupling_mfc_matches_mean_riccati(monkeypatch):
 
     for name in SCENARIO_NAMES:
         model = scenario_model(name)
+        if is_time_varying(model):   # the reference below is written for constant coefficients
+            continue
         n = model.n
         sol = solve_dense(model, "mfc")
         with monkeypatch.context() as mp:

@@ -14,6 +14,7 @@ from beamswarm.model import (
     PointingBlock,
     QuadraticCost,
     Scenario,
+    TimeVaryingLQModel,
     load_scenario,
     noise_loading,
     optical_beam_model,
@@ -40,7 +41,7 @@ def _edit(text: str, old: str, new: str) -> str:
 def test_every_scenario_loads(path):
     scenario = load_scenario(path)
     assert isinstance(scenario, Scenario)
-    assert isinstance(scenario.model, LQModel)
+    assert isinstance(scenario.model, (LQModel, TimeVaryingLQModel))
     assert scenario.name == scenario.model.name == path.stem
     assert scenario.description
     assert scenario.path == path

@@ -198,7 +198,9 @@ class TimeVaryingLQModel:
                 return getattr(self.base, name)
             raise AttributeError(f"{name!r} of a time-varying model depends on time: use coefficient({name!r}, t), "
                                  f"at(t), or beamswarm.model.timevar.frozen / on_grid")
-        raise AttributeError(name)
+        if name.startswith("__") or "base" not in self.__dict__:
+            raise AttributeError(name)
+        return getattr(self.base, name)   # the base's time-invariant properties (power_rate, ...)
 
     def replace(self, **changes) -> "TimeVaryingLQModel":
         """A copy with some constant fields of the base changed (schedules kept)."""
