@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..model.timevar import frozen, is_time_varying
 from ..policy import resolve_policy
 from ._coupled import Coupled
 from .moments import check_steps
@@ -51,29 +52,38 @@ def exact_chaos(model, policy, *, n_agents, steps) -> np.ndarray:
     n = model.n
     dt = model.T / steps
     K, L, k = pop.sample(np.arange(steps) * dt)
-    C0 = model.D0 @ model.D0.T
-    # noise covariance rate of z = (x0, m_o, m, e): Sigma_w for (x0, m_o), the common noise for m
-    Sig = np.zeros((4 * n, 4 * n))
-    Sig[:2 * n, :2 * n] = cp.Sigma_w
-    for a in range(3):
-        Sig[2 * n:3 * n, a * n:(a + 1) * n] = C0
-        Sig[a * n:(a + 1) * n, 2 * n:3 * n] = C0
+    tv = is_time_varying(model)
+
+    def noise_rate(m, c):
+        """Noise covariance rate of z = (x0, m_o, m, e): Sigma_w for (x0, m_o), the common noise for m."""
+        C0 = m.D0 @ m.D0.T
+        Sig = np.zeros((4 * n, 4 * n))
+        Sig[:2 * n, :2 * n] = c.Sigma_w
+        for a in range(3):
+            Sig[2 * n:3 * n, a * n:(a + 1) * n] = C0
+            Sig[a * n:(a + 1) * n, 2 * n:3 * n] = C0
+        return Sig
+
+    Sig = None if tv else noise_rate(model, cp)
     mu = np.concatenate([cp.mu0, model.x0, np.zeros(n)])
     P = np.zeros((4 * n, 4 * n))
     P[:2 * n, :2 * n] = cp.P0
     out = np.empty(steps + 1)
     out[0] = 0.0
     for i in range(steps):
-        calA, b, _ = cp.drift(model, K[i], L[i], k[i], K[i], L[i], k[i])
-        Abar = model.A - model.B @ K[i]
-        Gbar = model.Gamma - model.B @ L[i]
+        m_i = frozen(model, i * dt)   # a time-varying model at the left point, like the gains
+        if tv:
+            Sig = noise_rate(m_i, cp.at(m_i))
+        calA, b, _ = cp.drift(m_i, K[i], L[i], k[i], K[i], L[i], k[i])
+        Abar = m_i.A - m_i.B @ K[i]
+        Gbar = m_i.Gamma - m_i.B @ L[i]
         F = np.zeros((4 * n, 4 * n))
         F[:2 * n, :2 * n] = calA
         F[2 * n:3 * n, 2 * n:3 * n] = Abar + Gbar
         F[3 * n:, n:2 * n] = Gbar
         F[3 * n:, 2 * n:3 * n] = -Gbar
         F[3 * n:, 3 * n:] = Abar
-        c = np.concatenate([b, -model.B @ k[i], np.zeros(n)])
+        c = np.concatenate([b, -m_i.B @ k[i], np.zeros(n)])
         Phi = np.eye(4 * n) + dt * F
         mu = Phi @ mu + dt * c
         P = Phi @ P @ Phi.T + dt * Sig
