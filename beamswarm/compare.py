@@ -118,11 +118,19 @@ class ExactReference:
         return self.continuous.J_population - self.limit_continuous.J_population
 
 
-def exact_reference(model, policy, *, n_agents, steps, deviator=None, exploitability=True,
-                    coupling=False) -> ExactReference:
-    """Exact values for a run (see :class:`ExactReference`); ``deviator`` may be :data:`BEST_RESPONSE`."""
+def exact_reference(model, policy, *, n_agents, steps, deviator=None, exploitability="both", coupling=False,
+                    limit=None) -> ExactReference:
+    """Exact values for a run (see :class:`ExactReference`).
+
+    ``deviator`` may be :data:`BEST_RESPONSE`; ``exploitability`` is ``"both"`` (continuous and at
+    ``dt``), ``"continuous"`` or ``"none"`` (MFG policies only); ``limit`` is the pair
+    ``(limit_discrete, limit_continuous)`` when the caller already has it (a sweep, for every N).
+    """
     from .exact import best_response, exact_chaos, exact_cost
     from .exact import exploitability as eps_of
+
+    if exploitability not in ("both", "continuous", "none"):
+        raise ModelError(f"exploitability: expected 'both', 'continuous' or 'none', got {exploitability!r}")
 
     pop = resolve_policy(model, policy)
     br = None
@@ -132,14 +140,16 @@ def exact_reference(model, policy, *, n_agents, steps, deviator=None, exploitabi
     elif deviator is not None:
         deviator = resolve_policy(model, deviator, "deviator")
     eps = eps_disc = None
-    if exploitability and pop.name.startswith("mfg"):
+    if exploitability != "none" and pop.name.startswith("mfg"):
         eps = eps_of(model, pop, n_agents=n_agents)
-        eps_disc = br.epsilon if br is not None else eps_of(model, pop, n_agents=n_agents, steps=steps)
+        if exploitability == "both":
+            eps_disc = br.epsilon if br is not None else eps_of(model, pop, n_agents=n_agents, steps=steps)
+    if limit is None:
+        limit = (exact_cost(model, pop, n_agents=math.inf, steps=steps), exact_cost(model, pop, n_agents=math.inf))
     return ExactReference(
         discrete=exact_cost(model, pop, n_agents=n_agents, deviator=deviator, steps=steps),
         continuous=exact_cost(model, pop, n_agents=n_agents, deviator=deviator),
-        limit_discrete=exact_cost(model, pop, n_agents=math.inf, steps=steps),
-        limit_continuous=exact_cost(model, pop, n_agents=math.inf),
+        limit_discrete=limit[0], limit_continuous=limit[1],
         exploitability=eps, exploitability_discrete=eps_disc, best_response=br,
         chaos=exact_chaos(model, pop, n_agents=n_agents, steps=steps) if coupling and deviator is None else None,
     )

@@ -274,18 +274,16 @@ class ExactColumns:
 
     def __call__(self, N: int) -> dict:
         if N not in self._cache:
-            from ..exact import exact_cost, exploitability
+            from ..compare import exact_reference
 
-            disc = exact_cost(self.model, self.policy, n_agents=N, steps=self.steps)
-            cont = exact_cost(self.model, self.policy, n_agents=N).J_population
-            J_inf = self.limit_continuous.J_population
-            eps = (exploitability(self.model, self.policy, n_agents=N) if self.policy.name.startswith("mfg")
-                   else float("nan"))
+            ref = exact_reference(self.model, self.policy, n_agents=N, steps=self.steps, exploitability="continuous",
+                                  limit=(self.limit_discrete, self.limit_continuous))
             self._cache[N] = {
-                "cost_exact_discrete": disc.J_population, "cost_exact_finite_n": cont, "cost_mean_field": J_inf,
-                "gap_exact": disc.J_population - self.limit_discrete.J_population,
-                "gap_exact_continuous": cont - J_inf,
-                "exploitability": eps, "mean_error_T_exact": float(disc.mean_error[-1]),
+                "cost_exact_discrete": ref.discrete.J_population, "cost_exact_finite_n": ref.continuous.J_population,
+                "cost_mean_field": ref.limit_continuous.J_population,
+                "gap_exact": ref.gap, "gap_exact_continuous": ref.gap_continuous,
+                "exploitability": float("nan") if ref.exploitability is None else ref.exploitability,
+                "mean_error_T_exact": float(ref.discrete.mean_error[-1]),
             }
         return self._cache[N]
 
