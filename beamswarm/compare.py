@@ -343,6 +343,26 @@ class Comparison:
                 f"steps={res.steps}, consistent={self.consistent}, alpha={self.alpha})")
 
 
+def link_checks(model, res, ref: ExactReference, *, tau, snr_db=None) -> list:
+    """Outage ``P(h_T < tau)`` and (with ``snr_db``) the OOK bit-error rate ``E Q(h_T sqrt(snr))`` at
+    ``T``, per-agent averages: Monte Carlo from the run's final states beside the exact values from
+    the Gaussian law of ``theta_T`` (:mod:`beamswarm.link`)."""
+    from .link import bit_error_rate, exact_outage, ook_bit_error_rate, outage_threshold, snr_from_db, theta_law
+
+    theta = res.final_states @ model.C.T                       # (R, N, p)
+    q = np.sum(theta ** 2, axis=-1)
+    law = theta_law(model, ref.discrete)
+    out = exact_outage(law, divergence=model.divergence, tau=tau)
+    checks = [Check.of("outage_T", np.mean(q > outage_threshold(model.divergence, tau), axis=1), out.probability)]
+    if snr_db is not None:
+        snr = snr_from_db(snr_db)
+        h = np.exp(-model.power_rate * q)
+        exact = sum(w * bit_error_rate(mean, cov, divergence=model.divergence, snr=snr).value
+                    for w, mean, cov in law.components())
+        checks.append(Check.of("ber_T", np.mean(ook_bit_error_rate(h, snr), axis=1), exact))
+    return checks
+
+
 def make_checks(res, ref: ExactReference, state_names) -> tuple:
     """The z-tests of a run against its exact values at the run's ``dt``.
 
@@ -369,7 +389,7 @@ def make_checks(res, ref: ExactReference, state_names) -> tuple:
 
 
 def compare(model, policy=None, *, n_agents, replicates, steps=None, rng=None, deviator=None, coupling=False,
-            threads=1, alpha=DEFAULT_ALPHA, save_every=None, progress=False) -> Comparison:
+            threads=1, alpha=DEFAULT_ALPHA, save_every=None, progress=False, tau=None, snr_db=None) -> Comparison:
     """Run the Monte Carlo engine and set it beside the exact finite-N theory.
 
     Parameters
@@ -398,6 +418,10 @@ def compare(model, policy=None, *, n_agents, replicates, steps=None, rng=None, d
         Save-grid spacing in steps (the engine's default).
     progress : bool
         Progress bar of the engine (on a terminal).
+    tau, snr_db : float, optional
+        Link metrics at ``T`` among the checks: the outage probability ``P(h_T < tau)`` and, with
+        ``snr_db``, the on-off keying bit-error rate (the run keeps its final states for them, so
+        ``replicates * n_agents`` must stay small).
 
     Returns
     -------
@@ -417,11 +441,23 @@ def compare(model, policy=None, *, n_agents, replicates, steps=None, rng=None, d
     label = BEST_RESPONSE if isinstance(deviator, str) and deviator == BEST_RESPONSE else pop.name
     ref = exact_reference(model, pop, n_agents=n_agents, steps=steps, deviator=deviator, coupling=coupling)
     dev = ref.best_response.policy if ref.best_response is not None else deviator
+    if tau is not None:
+        from .link import require_optics
+
+        require_optics(model)
+        if not 0.0 < float(tau) < 1.0:
+            raise ModelError(f"tau: expected an outage threshold in (0, 1), got {tau!r}")
+    elif snr_db is not None:
+        raise ModelError("snr_db: the bit-error rate is checked with an outage threshold tau; give tau too")
     res = simulate(model, pop, n_agents=n_agents, replicates=replicates, steps=steps, rng=rng, threads=threads,
-                   coupling=coupling, deviator=dev, progress=progress, save_every=save_every)
+                   coupling=coupling, deviator=dev, progress=progress, save_every=save_every,
+                   return_final_states=tau is not None)
     J, note = (mean_field_value(model, pop.name, ref.limit_continuous.J_population) if pop.name in POLICIES
                else (float("nan"), None))
-    return Comparison(simulation=res, reference=ref, checks=make_checks(res, ref, model.state_names),
+    checks = make_checks(res, ref, model.state_names)
+    if tau is not None:
+        checks += tuple(link_checks(model, res, ref, tau=float(tau), snr_db=snr_db))
+    return Comparison(simulation=res, reference=ref, checks=checks,
                       alpha=float(alpha), solution_J=J, mean_field_note=note, label=label,
                       state_names=tuple(model.state_names))
 

@@ -135,3 +135,28 @@ def test_default_policy_is_the_limit_equilibrium(root, capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["population_policy"] == "mfg-feedback" and "common noise" in out["policy_note"]
     assert compare(paper_model(), n_agents=3, replicates=4, steps=5, rng=1).label == "mfg"
+
+
+def test_outage_and_bit_error_rate_in_the_comparison(root, capsys):
+    """With tau (and snr_db) the comparison checks the outage probability and the OOK bit-error rate
+    at T (Monte Carlo from the final states against the exact Gaussian values): consistent on the
+    paper, shared-LoS and az/el (2-D theta) scenarios in one Bonferroni test at family level 0.01."""
+    import json
+
+    from beamswarm import load_scenario
+    from beamswarm.cli import main
+
+    names = ("paper", "shared_los", "azel")
+    z_crit = z_quantile(1.0 - ALPHA / (2 * len(names)))
+    for seed, name in enumerate(names, start=41):
+        model = load_scenario(root / "scenarios" / f"{name}.toml").model
+        cmp = compare(model, n_agents=8, replicates=200, steps=30, rng=seed, tau=0.5, snr_db=10.0)
+        for q in ("outage_T", "ber_T"):
+            c = cmp.check(q)
+            assert 0.0 < c.exact < 1.0 and abs(c.z) <= z_crit, f"{name} seed {seed}: {q} z = {c.z:.2f}"
+    assert main(["simulate", str(root / "scenarios" / "paper.toml"), "--agents", "4", "--replicates", "20",
+                 "--steps", "10", "--seed", "1", "--threshold", "0.5", "--snr-db", "10", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert {"outage_T", "ber_T"} <= {c["quantity"] for c in out["checks"]}
+    with pytest.raises(ModelError, match="snr_db"):
+        compare(paper_model(), n_agents=3, replicates=4, steps=5, snr_db=10.0)

@@ -34,6 +34,11 @@ def register(sub):
     p.add_argument("--coupling", action="store_true",
                    help="also simulate each agent's mean field twin: chaos E|x_T - y_T|^2 and the pathwise cost gap")
     p.add_argument("--alpha", type=float, default=None, help="family level of the joint test (default 0.01)")
+    p.add_argument("--threshold", type=float, default=None, metavar="TAU",
+                   help="also check the outage probability P(h_T < TAU) of the power factor h at T")
+    p.add_argument("--snr-db", type=float, default=None,
+                   help="with --threshold: also check the on-off keying bit-error rate at this SNR (dB, at "
+                        "perfect alignment)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
@@ -65,7 +70,8 @@ def run(args):
                   rng=args.seed if args.seed is not None else scenario.run.get("seed"),
                   deviator=BEST_RESPONSE if best else None, coupling=args.coupling,
                   threads=args.threads or os.cpu_count() or 1,
-                  alpha=DEFAULT_ALPHA if args.alpha is None else args.alpha, progress=True)
+                  alpha=DEFAULT_ALPHA if args.alpha is None else args.alpha, progress=True, tau=args.threshold,
+                  snr_db=args.snr_db)
     if args.json:
         print(dump_json({"scenario": scenario.name, **cmp.to_dict(), "policy_note": note}))
     else:

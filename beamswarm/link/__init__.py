@@ -44,7 +44,7 @@ Statistics
 
 from ._estimate import (Estimate, PathEstimate, mean_estimate, mean_path_estimate, rms_estimate, rms_path_estimate,
                         two_sided_p_value, z_score)
-from ._law import ThetaLaw, theta_law
+from ._law import ThetaLaw, require_optics, theta_law
 from ._metrics import (LinkMetrics, OutageProbability, exact_outage, link_metrics, mean_power_factor,
                        outage_probability, outage_threshold, power_factor, quadratic_tail, time_average)
 from ._montecarlo import (LINK_PATHS, LINK_QUANTITIES, exact_link_paths, exact_link_values, monte_carlo_link_paths,
@@ -59,7 +59,7 @@ from ._study import (MIN_EVENTS, POLICY_PAIRS, STUDY_QUANTITIES, WORSE_IF_LARGER
                      link_study)
 
 __all__ = [
-    "ThetaLaw", "theta_law",
+    "ThetaLaw", "theta_law", "require_optics",
     "power_factor", "mean_power_factor", "outage_threshold", "quadratic_tail", "outage_probability",
     "OutageProbability", "exact_outage", "time_average", "LinkMetrics", "link_metrics",
     "LINK_QUANTITIES", "monte_carlo_link_values", "exact_link_values", "outage_fraction",
