@@ -62,6 +62,15 @@ class SimulationResult:
         save grid (random under common noise: it is stepped with the replicate's ``dW^0``).
     final_states, final_twin_states : ndarray (R, N, n) or None
         Only with ``return_final_states=True``.
+    network : dict or None
+        On an interaction graph (not complete): the network's
+        :meth:`beamswarm.network.Network.to_dict`; None on the complete graph.
+    cost_agents : ndarray (R, N) or None
+        On a graph: every agent's realized cost per replicate (None when ``R N`` was too large
+        to keep, then only its mean and standard error exist).
+    cost_agents_mean, cost_agents_stderr : ndarray (N,) or None
+        On a graph: every agent's replicate-average cost and its standard error (agents differ on
+        an irregular graph; the exact theory's ``J_agents``).
     normals : int
         Standard normals drawn (0 with injected noise).
     seed : int or None
@@ -107,6 +116,10 @@ class SimulationResult:
     normals: int
     wall_time: float
     agent_steps_per_s: float
+    network: dict | None = None
+    cost_agents: np.ndarray | None = None
+    cost_agents_mean: np.ndarray | None = None
+    cost_agents_stderr: np.ndarray | None = None
 
     # ------------------------------------------------------------------ summaries
     @property
@@ -162,6 +175,10 @@ class SimulationResult:
         if self.twin_cost is not None:
             t.per_replicate("twin_cost", self.twin_cost, time=self.T, offset=off)
             t.per_replicate("chaos_T", self.chaos_T_replicates, time=self.T, offset=off)
+        if self.cost_agents_mean is not None:
+            agents = tuple(str(k) for k in range(self.n_agents))
+            t.series("cost_agent", [self.T], self.cost_agents_mean[None, :], agents)
+            t.series("cost_agent_stderr", [self.T], self.cost_agents_stderr[None, :], agents)
         return t.frame(kind="simulation", policy=self.policy, deviator=self.deviator, n_agents=self.n_agents,
                        replicates=self.replicates, steps=self.steps, seed=self.seed)
 
@@ -181,6 +198,10 @@ class SimulationResult:
         ]
         if self.deviator:
             lines.append(f"cost of agent 0   {self.cost_agent0_mean:.6g} +- {self.cost_agent0_stderr:.3g}")
+        if self.network is not None:
+            J = self.cost_agents_mean
+            lines.append(f"network           {self.network['label']} (mean degree {self.network['mean_degree']:.4g}); "
+                         f"agents' mean costs {J.min():.6g} .. {J.max():.6g}")
         mean_T = np.mean(self.mean_T, axis=0)
         lines.append("mean at T         " + ", ".join(f"{k}={v:.6g}" for k, v in zip(self.state_names, mean_T)))
         lines.append(f"power factor at T {self.power_mean[-1]:.6g}")
@@ -206,10 +227,28 @@ def _stderr(values) -> float:
 
 
 _SAME = ("policy", "deviator", "n_agents", "steps", "dt", "T", "save_every", "seed", "coupling", "state_names",
-         "output_map")
+         "output_map", "network")
 _PER_REPLICATE = ("cost", "cost_agent0", "mean_T", "mean_paths", "theta_sq_paths", "power_paths", "twin_cost",
                   "twin_cost_agent0", "chaos_T_replicates", "chaos_paths", "limit_paths", "final_states",
-                  "final_twin_states")
+                  "final_twin_states", "cost_agents")
+
+
+def _agent_moments(results, total):
+    """``(mean, stderr)`` of every agent's cost over the joined batches: from the per-replicate
+    costs when every batch kept them, else pooled from each batch's mean and standard error."""
+    if results[0].cost_agents_mean is None:
+        return None, None
+    parts = [r.cost_agents for r in results]
+    if all(p is not None for p in parts):
+        J = np.concatenate(parts, axis=0)
+        se = J.std(axis=0, ddof=1) / np.sqrt(total) if total > 1 else np.full(J.shape[1], np.nan)
+        return J.mean(axis=0), se
+    s1 = sum(r.replicates * r.cost_agents_mean for r in results)
+    s2 = sum((r.replicates - 1) * (np.nan_to_num(r.cost_agents_stderr) ** 2 * r.replicates)
+             + r.replicates * r.cost_agents_mean ** 2 for r in results)
+    mean = s1 / total
+    var = np.maximum(s2 - total * mean ** 2, 0.0) / (total - 1) if total > 1 else np.full(mean.shape, np.nan)
+    return mean, np.sqrt(var / total)
 
 
 def concat_results(results) -> SimulationResult:
@@ -258,6 +297,7 @@ def concat_results(results) -> SimulationResult:
 
         mean_avg, mean_second = weighted("mean_avg"), weighted("mean_second")
         theta_sq_mean, power_mean, chaos = weighted("theta_sq_mean"), weighted("power_mean"), weighted("chaos")
+    agents_mean, agents_se = _agent_moments(results, total)
     wall = sum(r.wall_time for r in results)
     return replace(
         first,
@@ -270,6 +310,8 @@ def concat_results(results) -> SimulationResult:
         power_mean=power_mean,
         chaos=chaos,
         normals=sum(r.normals for r in results),
+        cost_agents_mean=agents_mean,
+        cost_agents_stderr=agents_se,
         wall_time=wall,
         agent_steps_per_s=first.n_agents * total * first.steps / wall if wall > 0 else float("inf"),
         **changes,

@@ -35,7 +35,15 @@ are combined in chunk order, whoever computed them. Two drivers share that arith
   out over numba's threads (``prange``; ``threads`` sets ``numba.set_num_threads`` for the call).
 
 So ``threads=1`` and ``threads=2``, and one call or several with ``replicate_offset``, give
-bitwise identical per-replicate results. The normals come from the ``nogil`` numba ziggurat
+bitwise identical per-replicate results.
+
+Interaction networks
+--------------------
+With ``network`` (not complete), ``xbar^{-k} = sum_j W_kj x^j`` is every agent's own
+neighbour mean, so the moments above do not apply: :mod:`beamswarm.engine._kernels.graph`
+keeps every agent's state, sums each neighbour mean in its CSR row's order, and steps the
+agents chunk by chunk with the same two drivers and the same random streams (``O(N x
+degree)`` per step, the same reproducibility). The normals come from the ``nogil`` numba ziggurat
 :func:`beamswarm.engine._normal.fill_standard_normal`, so the drawing runs in parallel too.
 """
 
@@ -54,6 +62,7 @@ from ..errors import SimulationError
 from ..policy import resolve_policy
 from ._plan import _Plan
 from ._rng import resolve_seed
+from ._graph_runner import GraphRunner, agent_cost_summary
 from ._runner import _check_status, _InjectedStreams, _RandomStreams, _run_chunked, _run_replicates, _Store
 from .result import SimulationResult, grid_sums
 
@@ -123,7 +132,7 @@ def _check_noise(noise, model, R, n_steps, N):
 # --------------------------------------------------------------------------- public entry point
 def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threads=1, deviator=None,
              coupling=False, save_every=None, noise=None, replicate_offset=0, progress=False,
-             return_final_states=False) -> SimulationResult:
+             return_final_states=False, network=None) -> SimulationResult:
     """Monte Carlo of ``n_agents`` agents playing ``policy``, ``replicates`` independent times.
 
     Parameters
@@ -163,6 +172,15 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
         Show a tqdm progress bar (only when stderr is a terminal).
     return_final_states : bool
         Keep every agent's state at ``T`` (and its twin's), ``(R, N, n)``; for small runs.
+    network : Network, NetworkSpec, adjacency or networkx graph, optional
+        The interaction graph (anything :func:`beamswarm.network.as_network` accepts; a
+        :class:`~beamswarm.network.NetworkSpec` is drawn at ``n_agents``): agent k's
+        ``xbar^{-k}`` is its neighbour mean ``sum_j W_kj x^j``, in the dynamics, the control and
+        the cost, ``O(N x degree)`` work per step (:mod:`beamswarm.engine._kernels.graph`). None,
+        or any graph with ``W = (11' - I)/(N-1)``, is the complete graph: today's ``O(N)``
+        leave-one-out path, bitwise. A graph run also reports every agent's cost
+        (``cost_agents_mean``, ``cost_agents_stderr``); ``coupling`` is refused (the twins'
+        synchronous coupling is defined for the complete graph only).
 
     Returns
     -------
@@ -193,7 +211,21 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
         raise SimulationError(
             f"return_final_states: {R} x {N} x {model.n} states are too many to keep (limit 2**27 values)"
         )
+    net = _interaction_graph(network, N)
+    if net is not None and coupling:
+        raise SimulationError(
+            f"coupling: the mean field twins are not available on the interaction network '{net.label}' "
+            f"(their synchronous coupling is defined for the complete graph); run with coupling=False, or "
+            f"network=None"
+        )
     plan = _Plan(model, policy, deviator, N, n_steps, every, coupling, injected)
+    if net is None:
+        new_store = lambda count: _Store(plan, count, return_final_states)  # noqa: E731
+        run_replicates, run_chunked = _run_replicates, _run_chunked
+    else:
+        runner = GraphRunner(plan, net)
+        new_store = lambda count: runner.store(count, return_final_states)  # noqa: E731
+        run_replicates, run_chunked = runner.run_replicates, runner.run_chunked
     t_start = time.perf_counter()
 
     def streams_of(lo, hi):
@@ -217,12 +249,12 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
     try:
         for s_lo in range(0, R, block):
             s_hi = min(R, s_lo + block)
-            store = _Store(plan, s_hi - s_lo, return_final_states)
+            store = new_store(s_hi - s_lo)
             if plan.nchunks == 1 or s_hi - s_lo >= 4 * threads or injected:
-                _run_replicates(plan, streams_of, s_lo, s_hi, store, pool, threads, tick)
+                run_replicates(plan, streams_of, s_lo, s_hi, store, pool, threads, tick)
             else:
                 for r in range(s_lo, s_hi):
-                    _run_chunked(plan, streams_of(r, r + 1)[0], r - s_lo, store, threads, tick)
+                    run_chunked(plan, streams_of(r, r + 1)[0], r - s_lo, store, threads, tick)
                     if store.status[r - s_lo] >= 0:
                         break
             _check_status(plan, store, s_lo + offset)
@@ -249,6 +281,11 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
         return None if any(p is None for p in parts) else np.concatenate(parts, axis=0)
 
     scalars = cat("scalars")
+    graph_fields = {}
+    if net is not None:
+        agents, agents_mean, agents_se = agent_cost_summary(stores, R)
+        graph_fields = dict(network=net.to_dict(), cost_agents=agents, cost_agents_mean=agents_mean,
+                            cost_agents_stderr=agents_se)
     mean_sum, outer_sum, tsq_sum, pw_sum, ch_sum = sums
     mean_avg = mean_sum / R
     return SimulationResult(
@@ -289,6 +326,17 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
         normals=0 if injected else plan.normals(R),
         wall_time=wall,
         agent_steps_per_s=N * R * n_steps / wall if wall > 0 else float("inf"),
+        **graph_fields,
     )
+
+
+def _interaction_graph(network, n_agents):
+    """The :class:`beamswarm.network.Network` of a run, or None for the complete graph (today's path)."""
+    if network is None:
+        return None
+    from ..network import as_network
+
+    net = as_network(network, n_agents)
+    return None if net.all_to_all else net
 
 

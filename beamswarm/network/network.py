@@ -137,6 +137,18 @@ class Network:
         return self.kind == "complete"
 
     @property
+    def all_to_all(self) -> bool:
+        """``W = (11' - I)/(N-1)``: every agent sees every other with equal weight (the complete
+        graph, whatever its kind; the engine and the exact theory then take its O(N) path)."""
+        if self.is_complete:
+            return True
+        N = self.n_agents
+        W = self.weights
+        if W.nnz != N * (N - 1) or np.any(W.diagonal() != 0.0):
+            return False
+        return bool(np.allclose(W.data, 1.0 / (N - 1.0), rtol=4e-16 * N, atol=0.0))
+
+    @property
     def n_isolated(self) -> int:
         """Agents that see only themselves (``isolated = "self"``)."""
         if self.is_complete:
