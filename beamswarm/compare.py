@@ -17,6 +17,11 @@ What "exact" means here
     the policy's own mean field limit ``N = inf`` (continuous time), the value the finite-N
     cost approaches; for the equilibrium policy it equals the mean field solution's ``J``.
 
+On an interaction network (``network=``, not complete) ``exact`` and ``exact_continuous`` are
+:func:`beamswarm.exact.graph_exact_cost` (every agent's ``J^k``; the cost check is their mean
+over agents, and each agent's cost is checked too up to :data:`PER_AGENT_CHECKS` agents);
+``limit`` stays the policy's mean field limit.
+
 The tests (one per quantity, two-sided z-tests with the sample standard error of the
 replicates) are judged jointly with Bonferroni's correction: at family level ``alpha`` each
 of the ``m`` checks passes when ``p >= alpha / m``, so a correct engine fails the comparison
@@ -39,6 +44,14 @@ from .tables import LongTable
 DEFAULT_ALPHA = 0.01
 #: ``deviator=BEST_RESPONSE``: agent 0 plays its exact best response at the run's ``dt``.
 BEST_RESPONSE = "best-response"
+#: Largest ``N`` whose agents' costs are each checked on a graph (beside their mean).
+PER_AGENT_CHECKS = 100
+#: Largest ``N n`` for which the exploitability on a graph is computed: one ``p n``-state LQ
+#: problem (``p`` the distinct eigenvalues of the weights, up to ``N``) on a vertex-transitive
+#: graph (ring), one per agent otherwise, where the limit is :data:`GRAPH_EXPLOITABILITY_AGENTS_LIMIT`
+#: (N = 50, n = 2: about 1.5 minutes for the 100 problems in continuous time and at dt).
+GRAPH_EXPLOITABILITY_LIMIT = 1000
+GRAPH_EXPLOITABILITY_AGENTS_LIMIT = 100
 
 
 @dataclass(frozen=True)
@@ -86,14 +99,23 @@ class ExactReference:
 
     Attributes
     ----------
-    discrete, continuous : ExactCost
-        Finite-N exact moments and costs at the run's ``dt`` and in continuous time.
+    discrete, continuous : ExactCost or GraphExactCost
+        Finite-N exact moments and costs at the run's ``dt`` and in continuous time (on an
+        interaction network, :class:`beamswarm.exact.GraphExactCost`: every agent's cost).
     limit_discrete, limit_continuous : ExactCost
         The same at ``N = inf`` (the policy's own mean field limit).
     exploitability, exploitability_discrete : float or None
-        ``eps_N`` in continuous time and at ``dt`` (MFG policies only).
+        ``eps_N`` in continuous time and at ``dt`` (MFG policies only); on a network the
+        largest over the agents.
     best_response : BestResponse or None
         Agent 0's exact best response at ``dt`` when it is the deviator.
+    network : dict or None
+        The network's :meth:`beamswarm.network.Network.to_dict` when one was given (the complete
+        graph included).
+    exploitability_mean, exploitability_mean_discrete : float or None
+        On a network: the exploitability's mean over the agents.
+    exploitability_note : str or None
+        Why the exploitability is missing on a network (too large).
     """
 
     discrete: object
@@ -103,6 +125,28 @@ class ExactReference:
     exploitability: float | None
     exploitability_discrete: float | None
     best_response: object | None = None
+    network: dict | None = None
+    exploitability_mean: float | None = None
+    exploitability_mean_discrete: float | None = None
+    exploitability_note: str | None = None
+
+    @property
+    def on_graph(self) -> bool:
+        """The exact values are per agent on an interaction network (not the complete graph)."""
+        return hasattr(self.discrete, "J_agents")
+
+    @property
+    def J_agent0_discrete(self) -> float:
+        """Agent 0's exact cost at the run's ``dt``."""
+        return float(self.discrete.J_agents[0]) if self.on_graph else self.discrete.J_agent0
+
+    def agents_exact(self, which: str = "continuous"):
+        """Every agent's exact cost (N,) in continuous time or at ``dt`` (``which="discrete"``)."""
+        ex = self.continuous if which == "continuous" else self.discrete
+        if self.on_graph:
+            return np.asarray(ex.J_agents)
+        N = int(self.network["n_agents"])
+        return np.r_[ex.J_agent0, np.full(N - 1, ex.J_others)]
 
     @property
     def gap(self) -> float:
@@ -114,12 +158,24 @@ class ExactReference:
         return self.continuous.J_population - self.limit_continuous.J_population
 
 
-def exact_reference(model, policy, *, n_agents, steps, deviator=None, exploitability=True) -> ExactReference:
-    """Exact values for a run (see :class:`ExactReference`); ``deviator`` may be :data:`BEST_RESPONSE`."""
+def exact_reference(model, policy, *, n_agents, steps, deviator=None, exploitability=True,
+                    network=None) -> ExactReference:
+    """Exact values for a run (see :class:`ExactReference`); ``deviator`` may be :data:`BEST_RESPONSE`;
+    ``network`` a :class:`beamswarm.network.Network` (or anything ``as_network`` takes)."""
+    from dataclasses import replace
+
     from .exact import best_response, exact_cost
     from .exact import exploitability as eps_of
+    from .network import as_network
 
     pop = resolve_policy(model, policy)
+    net = None if network is None else as_network(network, n_agents)
+    if net is not None and not net.all_to_all:
+        return _graph_reference(model, pop, net, steps=steps, deviator=deviator, exploitability=exploitability)
+    if net is not None:
+        plain = exact_reference(model, pop, n_agents=n_agents, steps=steps, deviator=deviator,
+                                exploitability=exploitability)
+        return replace(plain, network=net.to_dict())
     br = None
     if isinstance(deviator, str) and deviator == BEST_RESPONSE:
         br = best_response(model, pop, n_agents=n_agents, steps=steps)   # the Euler best response at this dt
@@ -136,6 +192,38 @@ def exact_reference(model, policy, *, n_agents, steps, deviator=None, exploitabi
         limit_discrete=exact_cost(model, pop, n_agents=math.inf, steps=steps),
         limit_continuous=exact_cost(model, pop, n_agents=math.inf),
         exploitability=eps, exploitability_discrete=eps_disc, best_response=br,
+    )
+
+
+def _graph_reference(model, pop, net, *, steps, deviator, exploitability) -> ExactReference:
+    """:func:`exact_reference` on an interaction network (not complete)."""
+    from .exact import exact_cost, graph_exact_cost, graph_exploitability
+
+    N = net.n_agents
+    if isinstance(deviator, str) and deviator == BEST_RESPONSE:
+        raise ModelError(f"deviator: '{BEST_RESPONSE}' is not available on the interaction network '{net.label}' "
+                         f"(agent 0's best response feeds back on its cluster sums, not on (x, xbar); see "
+                         f"beamswarm.exact.graph_best_response)")
+    dev = None if deviator is None else resolve_policy(model, deviator, "deviator")
+    eps = eps_d = eps_mean = eps_mean_d = note = None
+    if exploitability and pop.name.startswith("mfg") and dev is None:
+        one_agent = net.kind == "ring"   # vertex-transitive: agent 0 stands for all (graph_exploitability)
+        limit = GRAPH_EXPLOITABILITY_LIMIT if one_agent else GRAPH_EXPLOITABILITY_AGENTS_LIMIT
+        if N * model.n <= limit:
+            ec = graph_exploitability(model, pop, network=net)
+            ed = graph_exploitability(model, pop, network=net, steps=steps)
+            eps, eps_d, eps_mean, eps_mean_d = ec.max, ed.max, ec.mean, ed.mean
+        else:
+            note = (f"exploitability on the graph omitted: N n = {N * model.n} > {limit} ("
+                    + ("one LQ problem of up to N n states" if one_agent else "one LQ problem of up to N n states "
+                       "per agent") + ", beamswarm.exact.graph_exploitability)")
+    return ExactReference(
+        discrete=graph_exact_cost(model, pop, network=net, steps=steps, deviator=dev),
+        continuous=graph_exact_cost(model, pop, network=net, deviator=dev),
+        limit_discrete=exact_cost(model, pop, n_agents=math.inf, steps=steps),
+        limit_continuous=exact_cost(model, pop, n_agents=math.inf),
+        exploitability=eps, exploitability_discrete=eps_d, network=net.to_dict(), exploitability_mean=eps_mean,
+        exploitability_mean_discrete=eps_mean_d, exploitability_note=note,
     )
 
 
@@ -248,7 +336,7 @@ class Comparison:
             "cost_exact_discrete": ref.discrete.J_population,
             "cost_agent0_mean": res.cost_agent0_mean,
             "cost_agent0_stderr": res.cost_agent0_stderr,
-            "cost_agent0_exact_discrete": ref.discrete.J_agent0,
+            "cost_agent0_exact_discrete": ref.J_agent0_discrete,
             "mean_T": np.mean(res.mean_T, axis=0),
             "theta_sq_T": res.theta_sq_mean[-1],
             "power_T": res.power_mean[-1],
@@ -259,6 +347,18 @@ class Comparison:
         if ref.exploitability is not None:
             out["exploitability"] = ref.exploitability
             out["exploitability_discrete"] = ref.exploitability_discrete
+        if ref.network is not None:
+            out["network"] = ref.network
+            out["cost_exact_agents"] = ref.agents_exact("continuous")
+            out["cost_exact_agents_discrete"] = ref.agents_exact("discrete")
+            if res.cost_agents_mean is not None:
+                out["cost_agents_mean"] = res.cost_agents_mean
+                out["cost_agents_stderr"] = res.cost_agents_stderr
+            if ref.exploitability_mean is not None:
+                out["exploitability_mean"] = ref.exploitability_mean
+                out["exploitability_mean_discrete"] = ref.exploitability_mean_discrete
+            if ref.exploitability_note is not None:
+                out["exploitability_note"] = ref.exploitability_note
         if res.coupling:
             gap = res.cost_gap
             out.update({
@@ -316,9 +416,17 @@ class Comparison:
                  f"MC - J^inf = {diff:.4g}: the O(dt) and O(1/N) bias, see exact J^N)",
                  f"exact J^N         {ref.continuous.J_population:.8g} (continuous), {ref.discrete.J_population:.8g} "
                  f"(expectation of this estimator at dt = {res.dt:.3g}; MC is {zd:.2f} s.e. from it)"]
+        if ref.on_graph:
+            Jk = ref.agents_exact("continuous")
+            lines.append(f"exact J^k         {Jk.min():.8g} .. {Jk.max():.8g} over the agents of {ref.network['label']} "
+                         f"(continuous; J^N above is their mean)")
         if ref.exploitability is not None:
-            lines.append(f"exploitability    {ref.exploitability:.6g} (eps_N, continuous), "
-                         f"{ref.exploitability_discrete:.6g} (at dt)")
+            over = " max over agents" if ref.on_graph else ""
+            lines.append(f"exploitability    {ref.exploitability:.6g} (eps_N{over}, continuous), "
+                         f"{ref.exploitability_discrete:.6g} (at dt)"
+                         + (f"; mean over agents {ref.exploitability_mean:.6g}" if ref.on_graph else ""))
+        if ref.exploitability_note:
+            lines.append(f"note: {ref.exploitability_note}")
         verdict = "consistent" if self.consistent else "INCONSISTENT"
         worst = min(self.checks, key=lambda c: c.p_value if math.isfinite(c.p_value) else 1.0)
         lines.append(f"Monte Carlo vs exact: {verdict} at family level {self.alpha:g} ({len(self.checks)} checks, "
@@ -337,25 +445,32 @@ def make_checks(res, ref: ExactReference, state_names) -> tuple:
     """The z-tests of a run against its exact values at the run's ``dt``.
 
     Always the per-agent average cost and the empirical mean at ``T`` (per component); agent
-    0's cost when it deviates; ``|theta_T|^2`` and the power factor at ``T`` when the run kept
-    its per-replicate paths; the pathwise cost gap with coupling and no deviator.
+    0's cost when it deviates; on a network each agent's cost (``cost_agent``, component the
+    agent) up to :data:`PER_AGENT_CHECKS` agents when the run kept them; ``|theta_T|^2`` and the
+    power factor at ``T`` when the run kept its per-replicate paths; the pathwise cost gap with
+    coupling and no deviator.
     """
     ex = ref.discrete
     checks = [Check.of("cost", res.cost, ex.J_population)]
     if res.deviator is not None:
-        checks.append(Check.of("cost_agent0", res.cost_agent0, ex.J_agent0))
+        checks.append(Check.of("cost_agent0", res.cost_agent0, ref.J_agent0_discrete))
+    if ref.on_graph and res.cost_agents is not None and res.n_agents <= PER_AGENT_CHECKS:
+        for k in range(res.n_agents):
+            checks.append(Check.of("cost_agent", res.cost_agents[:, k], ex.J_agents[k], component=str(k)))
     for j, name in enumerate(state_names):
         checks.append(Check.of("mean_T", res.mean_T[:, j], ex.mean[-1, j], component=name))
     if res.theta_sq_paths is not None:
+        attenuation_T = ex.attenuation_T if ref.on_graph else ex.attenuation[-1]
         checks.append(Check.of("theta_sq_T", res.theta_sq_paths[:, -1], ex.theta_msq[-1]))
-        checks.append(Check.of("power_T", res.power_paths[:, -1], ex.attenuation[-1]))
+        checks.append(Check.of("power_T", res.power_paths[:, -1], attenuation_T))
     if res.coupling and res.deviator is None:
         checks.append(Check.of("cost_gap", res.cost_gap, ref.gap))
     return tuple(checks)
 
 
 def compare(model, policy=None, *, n_agents, replicates, steps=None, rng=None, deviator=None, coupling=False,
-            threads=1, alpha=DEFAULT_ALPHA, save_every=None, progress=False) -> Comparison:
+            threads=1, alpha=DEFAULT_ALPHA, save_every=None, progress=False, network=None,
+            exploitability=True) -> Comparison:
     """Run the Monte Carlo engine and set it beside the exact finite-N theory.
 
     Parameters
@@ -384,6 +499,13 @@ def compare(model, policy=None, *, n_agents, replicates, steps=None, rng=None, d
         Save-grid spacing in steps (the engine's default).
     progress : bool
         Progress bar of the engine (on a terminal).
+    network : Network, NetworkSpec, adjacency or networkx graph, optional
+        The interaction graph (drawn at ``n_agents``), passed to the engine and to the exact
+        theory (:func:`beamswarm.exact.graph_exact_cost` when it is not complete); ``coupling``
+        and ``deviator="best-response"`` need the complete graph.
+    exploitability : bool
+        Also compute the exploitability of MFG policies (on a network: every agent's, when
+        ``N n <= GRAPH_EXPLOITABILITY_LIMIT``).
 
     Returns
     -------
@@ -399,10 +521,19 @@ def compare(model, policy=None, *, n_agents, replicates, steps=None, rng=None, d
     steps = simulation_steps(steps)
     pop = resolve_policy(model, default_policy(model) if policy is None else policy)
     label = BEST_RESPONSE if isinstance(deviator, str) and deviator == BEST_RESPONSE else pop.name
-    ref = exact_reference(model, pop, n_agents=n_agents, steps=steps, deviator=deviator)
+    net = None
+    if network is not None:
+        from .network import as_network
+
+        net = as_network(network, n_agents)
+        if coupling and not net.all_to_all:
+            raise ModelError(f"coupling: the mean field twins are not available on the interaction network "
+                             f"'{net.label}'; compare with coupling=False, or network=None")
+    ref = exact_reference(model, pop, n_agents=n_agents, steps=steps, deviator=deviator, network=net,
+                          exploitability=exploitability)
     dev = ref.best_response.policy if ref.best_response is not None else deviator
     res = simulate(model, pop, n_agents=n_agents, replicates=replicates, steps=steps, rng=rng, threads=threads,
-                   coupling=coupling, deviator=dev, progress=progress, save_every=save_every)
+                   coupling=coupling, deviator=dev, progress=progress, save_every=save_every, network=net)
     J, note = (mean_field_value(model, pop.name, ref.limit_continuous.J_population) if pop.name in POLICIES
                else (float("nan"), None))
     return Comparison(simulation=res, reference=ref, checks=make_checks(res, ref, model.state_names),
@@ -411,4 +542,5 @@ def compare(model, policy=None, *, n_agents, replicates, steps=None, rng=None, d
 
 
 __all__ = ["compare", "Comparison", "Check", "ExactReference", "exact_reference", "mean_field_value", "default_policy",
-           "make_checks", "DEFAULT_ALPHA", "BEST_RESPONSE"]
+           "make_checks", "DEFAULT_ALPHA", "BEST_RESPONSE", "PER_AGENT_CHECKS", "GRAPH_EXPLOITABILITY_LIMIT",
+           "GRAPH_EXPLOITABILITY_AGENTS_LIMIT"]

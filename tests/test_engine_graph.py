@@ -241,3 +241,72 @@ def test_shared_los_on_a_ring_matches_exact():
     joint_test(res, ex, "shared LoS on ring(degree=2) N=20")
     complete = simulate(model, "mfg-feedback", n_agents=20, replicates=1500, steps=steps, rng=14)
     assert np.array_equal(res.mean_T[:, 1], complete.mean_T[:, 1]), "one shared LoS per replicate, as on K_N"
+
+
+# ----------------------------------------------------------------------------- compare and CLI
+def test_compare_on_a_ring_threads_the_network_to_engine_and_theory():
+    from beamswarm.compare import compare
+
+    model = paper_model()
+    cmp = compare(model, "mfg", n_agents=12, replicates=300, steps=20, rng=15, network=RING)
+    ex = graph_exact_cost(model, "mfg", network=RING.build(12))
+    d = cmp.to_dict()
+    assert cmp.consistent, cmp.summary()
+    assert d["cost_exact_finite_n"] == pytest.approx(ex.J_population, rel=1e-12)
+    assert np.allclose(d["cost_exact_agents"], ex.J_agents, rtol=1e-12)
+    assert d["network"]["label"] == "ring(degree=2)" and len(d["cost_agents_mean"]) == 12
+    assert [c.component for c in cmp.checks if c.quantity == "cost_agent"] == [str(k) for k in range(12)]
+    assert d["exploitability"] >= 0.0 and "exploitability_mean" in d
+    assert "over the agents of ring(degree=2)" in cmp.summary()
+    with pytest.raises(ModelError, match="coupling"):
+        compare(model, "mfg", n_agents=12, replicates=3, steps=2, network=RING, coupling=True)
+    with pytest.raises(ModelError, match="best-response"):
+        compare(model, "mfg", n_agents=12, replicates=3, steps=2, network=RING, deviator="best-response")
+
+
+def test_compare_on_the_complete_graph_keeps_todays_numbers_and_lists_the_agents():
+    from beamswarm.compare import compare
+
+    model = paper_model()
+    kw = dict(n_agents=6, replicates=20, steps=10, rng=16)
+    plain = compare(model, "mfg", **kw).to_dict()
+    explicit = compare(model, "mfg", network=NetworkSpec(kind="complete"), **kw).to_dict()
+    for key, value in plain.items():
+        if key not in ("wall_time_s", "agent_steps_per_s"):
+            assert np.array_equal(explicit[key], value) if key != "checks" else explicit[key] == value, key
+    assert explicit["network"]["kind"] == "complete" and len(explicit["cost_exact_agents"]) == 6
+    assert explicit["cost_exact_agents"][0] == pytest.approx(plain["cost_exact_finite_n"], rel=1e-12)
+
+
+def test_graph_exploitability_is_omitted_past_the_limit(monkeypatch):
+    compare_module = importlib.import_module("beamswarm.compare")   # the module, not the function
+    monkeypatch.setattr(compare_module, "GRAPH_EXPLOITABILITY_LIMIT", 10)
+    cmp = compare_module.compare(paper_model(), "mfg", n_agents=8, replicates=5, steps=4, rng=17, network=RING)
+    d = cmp.to_dict()
+    assert "exploitability" not in d and "N n = 16 > 10" in d["exploitability_note"]
+
+
+def test_cli_simulate_reads_the_scenario_network_and_the_override(root, capsys):
+    import json
+
+    from beamswarm.cli import main
+    from beamswarm.model import load_scenario
+
+    path = str(root / "scenarios" / "paper_ring.toml")
+    args = ["simulate", path, "--agents", "10", "--replicates", "20", "--steps", "10", "--seed", "3", "--json"]
+    assert main(args) == 0
+    out = json.loads(capsys.readouterr().out)
+    model = load_scenario(path).model
+    ex = graph_exact_cost(model, "mfg", network=RING.build(10))
+    assert out["cost_exact_finite_n"] == pytest.approx(ex.J_population, rel=1e-12)
+    assert np.allclose(out["cost_exact_agents"], ex.J_agents, rtol=1e-12) and out["network"]["kind"] == "ring"
+    assert main(args + ["--network", "ring:degree=4"]) == 0
+    out4 = json.loads(capsys.readouterr().out)
+    ex4 = graph_exact_cost(model, "mfg", network=NetworkSpec(kind="ring", degree=4).build(10))
+    assert out4["cost_exact_finite_n"] == pytest.approx(ex4.J_population, rel=1e-12)
+    assert main(args + ["--network", "complete"]) == 0
+    plain = json.loads(capsys.readouterr().out)
+    assert plain["network"]["kind"] == "complete" and "cost_agents_mean" not in plain
+    with pytest.raises(SystemExit) as exc:
+        main(args + ["--network", "ring:degre=4"])
+    assert exc.value.code == 2 and "degre" in capsys.readouterr().err

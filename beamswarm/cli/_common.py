@@ -29,6 +29,39 @@ def int_at_least(minimum: int, what: str):
 positive_int = int_at_least(1, "a positive integer")
 non_negative_int = int_at_least(0, "a non-negative integer")
 
+#: How ``--network KIND:k=v,...`` reads each parameter of :class:`beamswarm.network.NetworkSpec`.
+_NETWORK_PARAMS = {"degree": int, "seed": int, "p": float, "mean_degree": float, "log_degree": float,
+                   "radius": float, "file": str, "directed": lambda v: v.lower() in ("1", "true", "yes"),
+                   "isolated": str}
+
+
+def network_spec(text: str):
+    """An argparse type: ``KIND[:k=v,...]`` as a :class:`beamswarm.network.NetworkSpec`
+    (``ring:degree=4``, ``erdos-renyi:mean_degree=8,seed=3``, ``complete``)."""
+    import argparse
+    from pathlib import Path
+
+    from ..network import NetworkSpec
+
+    kind, _, rest = text.partition(":")
+    params = {}
+    for item in filter(None, (v.strip() for v in rest.split(","))):
+        key, eq, value = item.partition("=")
+        key = key.strip().replace("-", "_")
+        if not eq or key not in _NETWORK_PARAMS:
+            raise argparse.ArgumentTypeError(
+                f"expected KIND[:k=v,...] with k one of {', '.join(_NETWORK_PARAMS)}, got {item!r} in {text!r}")
+        try:
+            params[key] = _NETWORK_PARAMS[key](value.strip())
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{key}: cannot read {value!r} in {text!r}") from None
+    if "file" in params:
+        params["file"] = Path(params["file"])
+    try:
+        return NetworkSpec(kind=kind.strip(), **params)
+    except BeamswarmError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
 
 def to_jsonable(obj):
     """numpy scalars/arrays to plain Python; non-finite floats to None."""

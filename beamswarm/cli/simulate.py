@@ -6,7 +6,7 @@ import os
 
 from ..errors import SimulationError
 from ..policy import POLICIES
-from ._common import dump_json, int_at_least, load, non_negative_int, positive_int
+from ._common import dump_json, int_at_least, load, network_spec, non_negative_int, positive_int
 
 
 def register(sub):
@@ -34,6 +34,9 @@ def register(sub):
     p.add_argument("--coupling", action="store_true",
                    help="also simulate each agent's mean field twin: chaos E|x_T - y_T|^2 and the pathwise cost gap")
     p.add_argument("--alpha", type=float, default=None, help="family level of the joint test (default 0.01)")
+    p.add_argument("--network", type=network_spec, default=None, metavar="KIND[:k=v,...]",
+                   help="interaction graph, overriding the scenario's [network] (drawn at N), e.g. ring:degree=4, "
+                        "erdos-renyi:p=0.2,seed=3, geometric:radius=0.3,isolated=self, complete")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
@@ -65,7 +68,8 @@ def run(args):
                   rng=args.seed if args.seed is not None else scenario.run.get("seed"),
                   deviator=BEST_RESPONSE if best else None, coupling=args.coupling,
                   threads=args.threads or os.cpu_count() or 1,
-                  alpha=DEFAULT_ALPHA if args.alpha is None else args.alpha, progress=True)
+                  alpha=DEFAULT_ALPHA if args.alpha is None else args.alpha, progress=True,
+                  network=args.network if args.network is not None else scenario.network)
     if args.json:
         print(dump_json({"scenario": scenario.name, **cmp.to_dict(), "policy_note": note}))
     else:
