@@ -17,8 +17,9 @@ For every family and N: the exact agent-averaged cost ``J^N_G`` (continuous time
 method, beamswarm.exact.graph_exact_cost), the spread over agents (max - min), the mean
 degree, and the gap to the policy's mean field limit ``J^inf``; a power-law fit of the gap on
 the upper half of the sizes. With ``--mc-replicates R > 0`` the Monte Carlo engine runs each
-graph at ``--mc-steps`` (needs the engine's network path) beside the exact Euler expectation
-at that step.
+graph at ``--mc-steps`` beside the exact Euler expectation at that step
+(:func:`beamswarm.compare` with ``network``: the mean over agents and, up to 100 agents, every
+agent's cost in one Bonferroni test; ``mc_consistent`` its verdict).
 
 Writes OUT/table.csv, OUT/gap_vs_N.png and OUT/report.md.
 """
@@ -76,12 +77,12 @@ def run_study(scenario, *, sizes, policy="mfg", p=0.2, log_degree=2.0, ring_degr
             if mc_replicates:
                 from beamswarm.compare import compare
 
-                ed = graph_exact_cost(model, policy, network=net, steps=mc_steps)
                 cmp = compare(model, policy, n_agents=N, replicates=mc_replicates, steps=mc_steps, rng=seed,
-                              threads=threads, network=net)
+                              threads=threads, network=net, exploitability=False)
                 res = cmp.simulation
-                row.update({"gap_exact_euler": ed.J_population - J_inf_d, "mc_gap": res.cost_mean - J_inf_d,
-                            "mc_stderr": res.cost_stderr, "mc_z": (res.cost_mean - ed.J_population) / res.cost_stderr,
+                J_euler = cmp.reference.discrete.J_population   # the exact Euler expectation at mc_steps
+                row.update({"gap_exact_euler": J_euler - J_inf_d, "mc_gap": res.cost_mean - J_inf_d,
+                            "mc_stderr": res.cost_stderr, "mc_z": cmp.check("cost").z,
                             "mc_consistent": cmp.consistent})
             row["seconds"] = time.perf_counter() - t0
             rows.append(row)
