@@ -611,9 +611,12 @@ def test_cli_simulate_json(capsys):
 def test_bench_smoke(capsys):
     from beamswarm.cli import main
 
-    assert main(["bench", "--agents", "300", "--steps", "4", "--threads", "2", "--json"]) == 0
+    assert main(["bench", "--agents", "300", "--steps", "4", "--threads", "2", "--network-agents", "400",
+                 "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert {r["model"] for r in out["rows"]} == {"paper", "shared_los"}
+    assert [r["network"] for r in out["rows"]][:3] == ["complete", "ring(10)", "erdos-renyi(20)"]
+    assert {r["n_agents"] for r in out["rows"] if r["network"] != "complete"} == {400}
     row = out["rows"][0]
     for key in ("engine_agent_steps_per_s", "numpy_agent_steps_per_s", "rng_normals_per_s", "engine_over_numpy",
                 "engine_over_rng", "engine_peak_mb"):

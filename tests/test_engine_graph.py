@@ -310,3 +310,17 @@ def test_cli_simulate_reads_the_scenario_network_and_the_override(root, capsys):
     with pytest.raises(SystemExit) as exc:
         main(args + ["--network", "ring:degre=4"])
     assert exc.value.code == 2 and "degre" in capsys.readouterr().err
+
+
+def test_bench_numpy_baseline_on_a_graph_is_the_same_scheme():
+    """Without noise both are deterministic: the sparse numpy baseline reproduces the graph path."""
+    from beamswarm.engine.bench import numpy_euler
+
+    model = paper_model(D=np.zeros((2, 1)), Sigma0=np.zeros((2, 2)))
+    policy = build_policy(model, "mfg")
+    net = ER.build(40)
+    res = simulate(model, policy, n_agents=40, replicates=1, steps=10, rng=SEED, save_every=1, network=net)
+    cost, power = numpy_euler(model, policy, n_agents=40, steps=10, rng=np.random.default_rng(SEED), save_every=1,
+                              weights=net.weights)
+    assert cost == pytest.approx(res.cost[0], rel=1e-12)
+    assert power == pytest.approx(res.power_mean[-1], rel=1e-9)

@@ -24,12 +24,17 @@ def register(sub):
     p = sub.add_parser(
         "bench", help="benchmark the Monte Carlo engine",
         description="Time the engine, a plain vectorized numpy Euler-Maruyama and an RNG-only loop on the paper "
-                    "scenario (and its shared-LoS variant) at several population sizes.",
+                    "scenario (and its shared-LoS variant) at several population sizes, on the complete graph "
+                    "and on two interaction graphs (ring of degree 10, Erdos-Renyi of mean degree 20).",
     )
     p.add_argument("--agents", type=_agents, default=DEFAULT_AGENTS,
                    help="comma-separated population sizes (default: %s)" % ",".join(map(str, DEFAULT_AGENTS)))
     p.add_argument("--steps", type=positive_int, default=DEFAULT_STEPS, help=f"Euler steps (default: {DEFAULT_STEPS})")
     p.add_argument("--threads", type=positive_int, default=None, help="engine threads (default: all CPUs)")
+    p.add_argument("--no-networks", action="store_true",
+                   help="skip the interaction-graph rows (ring of degree 10, Erdos-Renyi of mean degree 20)")
+    p.add_argument("--network-agents", type=_agents, default=None,
+                   help="comma-separated population sizes of the graph rows (default: 100000)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
@@ -38,6 +43,8 @@ def run(args):
     from ..engine.bench import run_bench
 
     say = None if args.json else (lambda text: print(text, file=sys.stderr, flush=True))
-    res = run_bench(agents=args.agents, steps=args.steps, threads=args.threads, progress=say)
+    kw = {} if args.network_agents is None else {"network_agents": args.network_agents}
+    res = run_bench(agents=args.agents, steps=args.steps, threads=args.threads, progress=say,
+                    networks={} if args.no_networks else None, **kw)
     print(dump_json(res.to_dict()) if args.json else res.summary())
     return 0

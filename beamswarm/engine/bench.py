@@ -13,6 +13,11 @@ variant, which needs half the normals), in one process:
     buffers) on as many threads as the engine, and on one thread for reference. The numpy
     baseline (b) keeps numpy's ``Generator``, as a user would.
 
+On interaction graphs (rows with ``network`` not ``complete``: a ring of degree 10 and an
+Erdos-Renyi graph of mean degree 20 at ``N = 10^5`` by default) the engine runs its graph path
+(``O(N x degree)`` per step) and the numpy baseline takes the neighbour means as one
+``scipy.sparse`` product ``W @ x`` per step; the graph is drawn before the clock starts.
+
 Rates are agent-steps per second and normals per second. Memory: the peak of numpy allocations
 during the run (``tracemalloc``: the engine's states and buffers are numpy arrays), and the
 process's peak resident set (``ru_maxrss``, an upper bound that includes numba and LLVM).
@@ -33,6 +38,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..network import NetworkSpec
 from ..policy import build_policy
 from . import _kernels, _normal
 from ._normal import fill_standard_normal, sfc64_state
@@ -40,6 +46,10 @@ from ._rng import CHUNK
 from .simulate import simulate
 
 DEFAULT_AGENTS = (100_000, 1_000_000)
+#: Interaction graphs benchmarked beside the complete graph, and at which N.
+DEFAULT_NETWORKS = {"ring(10)": NetworkSpec(kind="ring", degree=10),
+                    "erdos-renyi(20)": NetworkSpec(kind="erdos-renyi", mean_degree=20.0, seed=1, isolated="self")}
+DEFAULT_NETWORK_AGENTS = (100_000,)
 DEFAULT_STEPS = 200
 #: Steps of the (slow) numpy baseline; its per-step cost does not depend on the step.
 NUMPY_STEPS = 20
@@ -67,11 +77,15 @@ def paper_models():
         return {"paper": LQModel(**base), "shared_los": LQModel(**shared)}
 
 
-def numpy_euler(model, policy, *, n_agents, steps, rng, save_every):
-    """The same Monte Carlo as the engine, written with plain vectorized numpy (one replicate).
+def numpy_euler(model, policy, *, n_agents, steps, rng, save_every, weights=None):
+    """The same Monte Carlo as the engine, written with plain vectorized numpy (one replicate);
+    ``weights`` (scipy.sparse ``W``) for the neighbour means on a graph, else the leave-one-out mean.
 
     Returns the per-agent average cost and the power factor at ``T``.
     """
+    def others_mean(x):
+        return (x.sum(axis=0) - x) / (N - 1) if weights is None else weights @ x
+
     N, dt = n_agents, model.T / steps
     Kg, Lg, kg = policy.sample(np.arange(steps) * dt)
     A, B, G, D, D0, C = model.A, model.B, model.Gamma, model.D, model.D0, model.C
@@ -82,7 +96,7 @@ def numpy_euler(model, policy, *, n_agents, steps, rng, save_every):
     cost = np.zeros(N)
     power = []
     for i in range(steps):
-        xbar = (x.sum(axis=0) - x) / (N - 1)
+        xbar = others_mean(x)
         u = -x @ Kg[i].T - xbar @ Lg[i].T - kg[i]
         dev = x - xbar @ S.T
         cost += 0.5 * dt * (np.sum((x @ Q) * x, axis=1) + np.sum((u @ R) * u, axis=1)
@@ -93,7 +107,7 @@ def numpy_euler(model, policy, *, n_agents, steps, rng, save_every):
         dW = rng.standard_normal((N, model.q)) * math.sqrt(dt)
         dW0 = rng.standard_normal(model.q0) * math.sqrt(dt)
         x = x + (x @ A.T + u @ B.T + xbar @ G.T) * dt + dW @ D.T + dW0 @ D0.T
-    xbar = (x.sum(axis=0) - x) / (N - 1)
+    xbar = others_mean(x)
     dev = x - xbar @ model.S_T.T
     cost += 0.5 * (np.sum((x @ model.Q_T) * x, axis=1) + np.sum((dev @ model.Qbar_T) * dev, axis=1))
     theta = x @ C.T
@@ -162,14 +176,14 @@ class BenchResult:
             f"{self.cpu_count} CPUs",
             f"numba first call {self.compile_s:.2f} s slower than the second ({self.compile_source}); peak RSS "
             f"{self.peak_rss_mb:.0f} MB (ru_maxrss)",
-            f"{'model':<11} {'N':>9} {'engine':>10} {'numpy':>10} {'rng-only':>10} {'eng/np':>7} "
+            f"{'model':<11} {'network':<15} {'N':>9} {'engine':>10} {'numpy':>10} {'rng-only':>10} {'eng/np':>7} "
             f"{'eng/rng':>8} {'peak MB':>8}",
-            f"{'':<11} {'':>9} {'steps/s':>10} {'steps/s':>10} {'normals/s':>10} {'':>7} {'normals':>8} "
+            f"{'':<11} {'':<15} {'':>9} {'steps/s':>10} {'steps/s':>10} {'normals/s':>10} {'':>7} {'normals':>8} "
             f"{'(traced)':>8}",
         ]
         for r in self.rows:
             lines.append(
-                f"{r['model']:<11} {r['n_agents']:>9d} {r['engine_agent_steps_per_s']:>10.3g} "
+                f"{r['model']:<11} {r['network']:<15} {r['n_agents']:>9d} {r['engine_agent_steps_per_s']:>10.3g} "
                 f"{r['numpy_agent_steps_per_s']:>10.3g} {r['rng_normals_per_s']:>10.3g} "
                 f"{r['engine_over_numpy']:>7.1f} {r['engine_over_rng']:>8.2f} {r['engine_peak_mb']:>8.1f}"
             )
@@ -187,7 +201,8 @@ def _compile_source():
 
 
 def run_bench(*, agents=DEFAULT_AGENTS, steps=DEFAULT_STEPS, threads=None, numpy_steps=NUMPY_STEPS,
-              models=None, seed=0, progress=None, repeat=REPEAT) -> BenchResult:
+              models=None, seed=0, progress=None, repeat=REPEAT, networks=None,
+              network_agents=DEFAULT_NETWORK_AGENTS) -> BenchResult:
     """Time the engine, the numpy baseline and the RNG-only loop (see the module docstring).
 
     Parameters
@@ -208,9 +223,15 @@ def run_bench(*, agents=DEFAULT_AGENTS, steps=DEFAULT_STEPS, threads=None, numpy
         Called with a line of text after each measurement.
     repeat : int
         Every measurement (engine, numpy, RNG-only) is timed ``repeat`` times; the fastest counts.
+    networks : dict of label -> NetworkSpec, optional
+        Interaction graphs timed beside the complete graph (default :data:`DEFAULT_NETWORKS`;
+        ``{}`` for none), each at the sizes ``network_agents``.
+    network_agents : sequence of int
+        Population sizes of the graph rows.
     """
     threads = threads or os.cpu_count() or 1
     models = paper_models() if models is None else models
+    networks = DEFAULT_NETWORKS if networks is None else networks
     say = progress or (lambda text: None)
     # numba: the same tiny runs twice; the first call compiles (or loads the cache)
     def tiny():
@@ -220,31 +241,42 @@ def run_bench(*, agents=DEFAULT_AGENTS, steps=DEFAULT_STEPS, threads=None, numpy
             simulate(model, "mfg", n_agents=3, replicates=1, steps=2, rng=seed, threads=1, coupling=True)
             # the chunk-parallel driver (and numba's thread pool)
             simulate(model, "mfg", n_agents=CHUNK + 2, replicates=1, steps=2, rng=seed, threads=threads)
+            if networks:   # the graph path's two drivers
+                simulate(model, "mfg", n_agents=6, replicates=2, steps=2, rng=seed, threads=1, network=ring)
+                simulate(model, "mfg", n_agents=CHUNK + 2, replicates=1, steps=2, rng=seed, threads=threads,
+                         network=ring)
         return time.perf_counter() - t
+
+    ring = NetworkSpec(kind="ring", degree=2)
 
     first = tiny()
     compile_s = first - tiny()
     source = _compile_source()
     say(f"numba first call: {compile_s:.2f} s more than the second ({source})")
     rows = []
+    cases = [("complete", None, N) for N in agents] + [(label, spec, N) for label, spec in networks.items()
+                                                         for N in network_agents]
     for name, model in models.items():
         policy = build_policy(model, "mfg")
-        for N in agents:
+        for label, spec, N in cases:
+            net = None if spec is None else spec.build(N)   # drawn before the clock starts
+            W = None if net is None else net.weights
             save_every = max(1, steps // 50)
             res = min((simulate(model, policy, n_agents=N, replicates=1, steps=steps, rng=seed, threads=threads,
-                                save_every=save_every) for _ in range(repeat)), key=lambda r: r.wall_time)
+                                save_every=save_every, network=net) for _ in range(repeat)),
+                      key=lambda r: r.wall_time)
             eng_rate = res.agent_steps_per_s
             eng_normals = res.normals / res.wall_time
             tracemalloc.start()
             simulate(model, policy, n_agents=N, replicates=1, steps=min(steps, 10), rng=seed, threads=threads,
-                     save_every=save_every)
+                     save_every=save_every, network=net)
             _, peak = tracemalloc.get_traced_memory()
             tracemalloc.stop()
             np_s = math.inf
             for _ in range(repeat):
                 t = time.perf_counter()
                 np_cost, _ = numpy_euler(model, policy, n_agents=N, steps=numpy_steps,
-                                         rng=np.random.default_rng(seed), save_every=save_every)
+                                         rng=np.random.default_rng(seed), save_every=save_every, weights=W)
                 np_s = min(np_s, time.perf_counter() - t)
             np_rate = N * numpy_steps / np_s
             per_step = (res.normals - N * _init_normals(model)) // steps
@@ -253,7 +285,8 @@ def run_bench(*, agents=DEFAULT_AGENTS, steps=DEFAULT_STEPS, threads=None, numpy
             rng_1 = per_step * steps / (rng_s if threads == 1 else min(rng_only(per_step, steps, seed, 1)
                                                                         for _ in range(repeat)))
             row = {
-                "model": name, "n_agents": N, "steps": steps, "threads": threads,
+                "model": name, "network": label, "mean_degree": N - 1.0 if net is None else net.mean_degree,
+                "n_agents": N, "steps": steps, "threads": threads,
                 "normals_per_agent_step": per_step / N,
                 "engine_s": res.wall_time, "engine_agent_steps_per_s": eng_rate,
                 "engine_normals_per_s": eng_normals, "engine_peak_mb": peak / 2 ** 20,
@@ -263,13 +296,15 @@ def run_bench(*, agents=DEFAULT_AGENTS, steps=DEFAULT_STEPS, threads=None, numpy
                 "engine_cost": res.cost_mean, "numpy_cost": np_cost,
             }
             rows.append(row)
-            say(f"{name} N={N}: engine {eng_rate:.3g} agent-steps/s ({eng_normals:.3g} normals/s), numpy "
+            say(f"{name} {label} N={N}: engine {eng_rate:.3g} agent-steps/s ({eng_normals:.3g} normals/s), numpy "
                 f"{np_rate:.3g}, rng-only {rng_rate:.3g} normals/s")
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     notes = [f"engine/numpy: ratio of agent-steps/s; engine/rng: ratio of normals/s, rng-only on the engine's "
              f"{threads} thread(s) (the engine's own sampler, numba SFC64 + ziggurat; the numpy baseline draws "
              "with numpy's Generator).",
-             "peak MB (traced): tracemalloc peak of numpy allocations during an engine run."]
+             "peak MB (traced): tracemalloc peak of numpy allocations during an engine run.",
+             "network: complete is the O(N) leave-one-out path; other rows the graph path, O(N x degree) per step "
+             "(the numpy baseline: one scipy.sparse W @ x per step)."]
     return BenchResult(rows=rows, threads=threads, steps=steps, numpy_steps=numpy_steps, compile_s=compile_s,
                        compile_source=source, peak_rss_mb=rss, cpu_count=os.cpu_count() or 1, notes=notes)
 
