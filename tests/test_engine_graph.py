@@ -123,6 +123,38 @@ def test_engine_equals_numpy_oracle_with_given_noise(shared):
     assert res.network["label"] == "erdos-renyi(p=0.2)" and res.normals == 0
 
 
+def test_specialised_graph_passes_match_the_generic_pass_bitwise():
+    """make_graph_pass compiled for fixed sizes (each case of SPECIALISED, which graph_pass picks)
+    does the generic pass's arithmetic: states, costs and save-time sums equal bit for bit."""
+    from beamswarm.engine._graph_runner import graph_arrays
+    from beamswarm.engine._kernels import graph as kg
+    from beamswarm.engine._plan import _Plan
+
+    g = np.random.default_rng(SEED)
+    N, steps = 23, 4
+    graph = graph_arrays(NetworkSpec(kind="erdos-renyi", p=0.2, seed=3, isolated="self").build(N))
+    for model, case in ((common_noise_model(), (2, 2, 2, 1)), (paper_model(True), (1, 1, 2, 1))):
+        policy = build_policy(model, "mfg")
+        plan = _Plan(model, policy, policy.shifted(dk=[1.0]), N, steps, 1, False, False)
+        assert (plan.no, plan.qo, plan.n, plan.m) == case and case in kg.SPECIALISED
+        gb = kg.new_graph_batch(2, N, plan.no, plan.n, plan.nchunks, g.standard_normal((2, N)),
+                                np.zeros((2, plan.n_saves, plan.grid_width)), np.zeros((2, 5)),
+                                np.full(2, -1, dtype=np.int64))
+        gb.x[...] = 10.0 * g.standard_normal(gb.x.shape)
+        gb.shared[...] = g.standard_normal(gb.shared.shape)
+        gb.noise[...] = g.standard_normal(gb.noise.shape)
+        z = g.standard_normal((2, 1, N, plan.qo))
+        for terminal, save in ((False, False), (False, True), (True, True)):
+            generic, special = (kg.GraphBatch(*(a.copy() for a in gb)) for _ in range(2))
+            kg.graph_pass_generic(plan.kernel_model, plan.kernel_plan, graph, generic, 2, 0, 2, 0, z, 0, 0, terminal,
+                                  save)
+            kg.graph_pass(plan.kernel_model, plan.kernel_plan, graph, special, 2, 0, 2, 0, z, 0, 0, terminal, save)
+            what = f"case {case}, terminal={terminal}, save={save} (seed {SEED})"
+            for name in ("x", "cost", "part"):
+                assert np.array_equal(getattr(generic, name), getattr(special, name)), f"{name}: {what}"
+            assert not np.array_equal(generic.cost, gb.cost), what
+
+
 # ----------------------------------------------------------------------------- complete graph
 def test_complete_graph_is_todays_path_bitwise():
     model = common_noise_model()

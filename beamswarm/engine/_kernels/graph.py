@@ -35,12 +35,14 @@ from __future__ import annotations
 
 from typing import NamedTuple
 
+import numba
 import numpy as np
 from numba import prange
 
 from .._jit import kernel
 from .._normal import _FI, _KI, _WI, _fill
 from .._rng import CHUNK
+from .bulk import _stack_buffer
 from .layout import (MAT_A, MAT_B, MAT_C, MAT_D0, MAT_DO, MAT_GAMMA, MAT_Q, MAT_Q_T, MAT_QBAR, MAT_QBAR_T, MAT_R,
                      MAT_S, MAT_S_T, OVERFLOW)
 
@@ -106,110 +108,190 @@ def graph_begin(model, gb, dW0, draw, r0, r1):
             noise[r, a] = v
 
 
+#: ``(no, qo, n, m)`` cases compiled with constant sizes (the paper model and its shared-LoS
+#: variant); any other model runs the generic pass.
+SPECIALISED = ((2, 2, 2, 1), (1, 1, 2, 1))
+
+
+def make_graph_pass(NO, QO, NN, MM):
+    """The graph pass compiled for ``NO`` own components, ``QO`` own noise columns, ``NN`` states
+    and ``MM`` controls (``NO = 0``: any sizes, read from the arrays); every case does the same
+    arithmetic in the same order (tests), the fixed ones with constant trip counts and their
+    coefficients and sums in a stack buffer (as :func:`.bulk.make_pass`).
+
+    Returns ``graph_pass(model, plan, graph, gb, step, r0, r1, chunk, z, z_step, z_row, terminal,
+    save)``: chunk ``chunk`` (agents ``chunk * CHUNK ..``) of the replicates ``r0..r1-1`` still
+    running. Stage costs at ``t_step`` into ``cost`` (the terminal cost if ``terminal``), the
+    chunk's save-time sums into ``part[r, chunk]`` if ``save``, and, unless ``terminal``, the
+    Euler step of its agents (agent ``k`` draws ``z[r, z_step, z_row + k - lo]``) with the
+    overflow flag.
+    """
+    fixed = NO > 0
+    # coefficients (read-only in the agent loop): Q, Qbar, S (n^2 each), R (m^2), A_o, Gamma_o
+    # (no n each), B_o (no m), Do (no qo), gains (2 m (2n+1)); vectors, in a buffer of their own so
+    # that their stores (at the own indices) do not clobber the coefficients: xk, xb, d (n each),
+    # u (m), save sums (no); the neighbour sums (no) in a third
+    COEFFS = 3 * NN * NN + MM * MM + 2 * NO * NN + NO * MM + NO * QO + 2 * MM * (2 * NN + 1)
+    VECTORS = 3 * NN + MM + NO
+
+    @kernel
+    def graph_pass(model, plan, graph, gb, step, r0, r1, chunk, z, z_step, z_row, terminal, save):
+        mats, gains, own, p, pw = model.mats, plan.gains, model.own, model.p, model.pw
+        indptr, indices, weights = graph.indptr, graph.indices, graph.weights
+        x, shared, noise, cost, part, status = gb.x, gb.shared, gb.noise, gb.cost, gb.part, gb.status
+        no = NO if fixed else own.shape[0]
+        qo = QO if fixed else model.qo
+        n = NN if fixed else model.n
+        m = MM if fixed else model.m
+        dt = plan.dt
+        n_agents = x.shape[2]
+        lo = chunk * CHUNK
+        hi = min(n_agents, lo + CHUNK)
+        cur = step % 2
+        nxt = 1 - cur
+        if terminal:
+            iq, iqb, isg, scale = MAT_Q_T, MAT_QBAR_T, MAT_S_T, 0.5
+        else:
+            iq, iqb, isg, scale = MAT_Q, MAT_QBAR, MAT_S, 0.5 * dt
+        coeffs = 3 * n * n + m * m + 2 * no * n + no * m + no * qo + 2 * m * (2 * n + 1)
+        s = numba.carray(_stack_buffer(COEFFS), COEFFS) if fixed else np.empty(coeffs)
+        vs = numba.carray(_stack_buffer(VECTORS), VECTORS) if fixed else np.empty(3 * n + m + no)
+        nb = numba.carray(_stack_buffer(NO), NO) if fixed else np.empty(no)   # neighbour sums
+        f_q, f_qb, f_s = 0, n * n, 2 * n * n
+        f_r = 3 * n * n
+        f_a = f_r + m * m
+        f_g = f_a + no * n
+        f_b = f_g + no * n
+        f_do = f_b + no * m
+        f_k = f_do + no * qo
+        gw = 2 * n + 1
+        f_xk = 0
+        f_xb, f_d = f_xk + n, f_xk + 2 * n
+        f_u = f_xk + 3 * n
+        f_sum = f_u + m
+        for a in range(n):
+            for b in range(n):
+                s[f_q + a * n + b] = mats[iq, a, b]
+                s[f_qb + a * n + b] = mats[iqb, a, b]
+                s[f_s + a * n + b] = mats[isg, a, b]
+        for a in range(m):
+            for b in range(m):
+                s[f_r + a * m + b] = mats[MAT_R, a, b]
+        for j in range(no):
+            o = own[j]
+            for l in range(n):
+                s[f_a + j * n + l] = mats[MAT_A, o, l]
+                s[f_g + j * n + l] = mats[MAT_GAMMA, o, l]
+            for l in range(m):
+                s[f_b + j * m + l] = mats[MAT_B, o, l]
+            for l in range(qo):
+                s[f_do + j * qo + l] = mats[MAT_DO, j, l]
+        if not terminal:
+            for who in range(2):
+                for j in range(m):
+                    for l in range(gw):
+                        s[f_k + (who * m + j) * gw + l] = gains[step, who, j, l]
+        for r in range(r0, r1):
+            if status[r] >= 0:
+                continue
+            # views from row 0, so that no index below needs a negative-index check
+            xc = x[r, cur]
+            xn = x[r, nxt]
+            cr = cost[r]
+            zr = z[r, z_step]
+            for a in range(n):
+                vs[f_xk + a] = shared[r, cur, a]
+                vs[f_xb + a] = shared[r, cur, a]
+            for j in range(no):
+                vs[f_sum + j] = 0.0
+            th_sum = 0.0
+            pw_sum = 0.0
+            flag = 0.0
+            for k in range(lo, hi):
+                gk = f_k + (m * gw if k == 0 else 0)   # agent 0 plays the gains of [:, 1]
+                # neighbour mean, each component summed in the CSR row's order
+                for j in range(no):
+                    nb[j] = 0.0
+                for e in range(indptr[k], indptr[k + 1]):
+                    w = weights[e]
+                    i = indices[e]
+                    for j in range(no):
+                        nb[j] += w * xc[i, j]
+                for j in range(no):
+                    vs[f_xk + own[j]] = xc[k, j]
+                    vs[f_xb + own[j]] = nb[j]
+                # stage cost
+                c = 0.0
+                for a in range(n):
+                    for b in range(n):
+                        c += s[f_q + a * n + b] * vs[f_xk + a] * vs[f_xk + b]
+                for a in range(n):
+                    v = vs[f_xk + a]
+                    for b in range(n):
+                        v -= s[f_s + a * n + b] * vs[f_xb + b]
+                    vs[f_d + a] = v
+                for a in range(n):
+                    for b in range(n):
+                        c += s[f_qb + a * n + b] * vs[f_d + a] * vs[f_d + b]
+                if not terminal:
+                    for j in range(m):
+                        v = -s[gk + j * gw + 2 * n]
+                        for l in range(n):
+                            v -= s[gk + j * gw + l] * vs[f_xk + l] + s[gk + j * gw + n + l] * vs[f_xb + l]
+                        vs[f_u + j] = v
+                    for a in range(m):
+                        for b in range(m):
+                            c += s[f_r + a * m + b] * vs[f_u + a] * vs[f_u + b]
+                cr[k] += scale * c
+                if save:
+                    th2 = 0.0
+                    for pp in range(p):
+                        th = 0.0
+                        for a in range(n):
+                            th += mats[MAT_C, pp, a] * vs[f_xk + a]
+                        th2 += th * th
+                    th_sum += th2
+                    pw_sum += np.exp(-pw * th2)
+                    for j in range(no):
+                        vs[f_sum + j] += xc[k, j]
+                if terminal:
+                    continue
+                row = z_row + k - lo
+                for j in range(no):
+                    dr = 0.0
+                    for l in range(m):
+                        dr += s[f_b + j * m + l] * vs[f_u + l]
+                    for l in range(n):
+                        dr += s[f_a + j * n + l] * vs[f_xk + l] + s[f_g + j * n + l] * vs[f_xb + l]
+                    v = xc[k, j] + (dt * dr + noise[r, own[j]])
+                    for l in range(qo):
+                        v += s[f_do + j * qo + l] * zr[row, l]
+                    xn[k, j] = v
+                    if not abs(v) <= OVERFLOW:
+                        flag = 1.0
+            for j in range(no):
+                part[r, chunk, j] = vs[f_sum + j]
+            part[r, chunk, no] = th_sum
+            part[r, chunk, no + 1] = pw_sum
+            part[r, chunk, no + 2] = flag
+
+    return graph_pass
+
+
+graph_pass_generic = make_graph_pass(0, 0, 0, 0)
+_graph_pass_2_2_2_1, _graph_pass_1_1_2_1 = (make_graph_pass(*case) for case in SPECIALISED)
+
+
 @kernel
 def graph_pass(model, plan, graph, gb, step, r0, r1, chunk, z, z_step, z_row, terminal, save):
-    """Chunk ``chunk`` (agents ``chunk * CHUNK ..``) of the replicates ``r0..r1-1`` still running.
-
-    Stage costs at ``t_step`` into ``cost`` (the terminal cost if ``terminal``), the chunk's
-    save-time sums into ``part[r, chunk]`` if ``save``, and, unless ``terminal``, the Euler
-    step of its agents (agent ``k`` draws ``z[r, z_step, z_row + k - lo]``) with the overflow flag.
-    """
-    mats, gains, own, shr, n, m, p, pw, qo = (model.mats, plan.gains, model.own, model.shr, model.n, model.m,
-                                              model.p, model.pw, model.qo)
-    indptr, indices, weights = graph.indptr, graph.indices, graph.weights
-    x, shared, noise, cost, part, status = gb.x, gb.shared, gb.noise, gb.cost, gb.part, gb.status
-    dt = plan.dt
-    n_agents = x.shape[2]
-    no = own.shape[0]
-    lo = chunk * CHUNK
-    hi = min(n_agents, lo + CHUNK)
-    cur = step % 2
-    nxt = 1 - cur
-    if terminal:
-        iq, iqb, isg, scale = MAT_Q_T, MAT_QBAR_T, MAT_S_T, 0.5
+    """:func:`make_graph_pass`'s pass for the model's sizes (the specialised one if there is one)."""
+    no, qo, n, m = gb.x.shape[3], model.qo, model.n, model.m
+    if no == 2 and qo == 2 and n == 2 and m == 1:
+        _graph_pass_2_2_2_1(model, plan, graph, gb, step, r0, r1, chunk, z, z_step, z_row, terminal, save)
+    elif no == 1 and qo == 1 and n == 2 and m == 1:
+        _graph_pass_1_1_2_1(model, plan, graph, gb, step, r0, r1, chunk, z, z_step, z_row, terminal, save)
     else:
-        iq, iqb, isg, scale = MAT_Q, MAT_QBAR, MAT_S, 0.5 * dt
-    xk = np.empty(n)
-    xb = np.empty(n)
-    d = np.empty(n)
-    u = np.empty(max(m, 1))
-    sums = np.empty(no)
-    for r in range(r0, r1):
-        if status[r] >= 0:
-            continue
-        for a in range(n):
-            xk[a] = shared[r, cur, a]
-            xb[a] = shared[r, cur, a]
-        for j in range(no):
-            sums[j] = 0.0
-        th_sum = 0.0
-        pw_sum = 0.0
-        flag = 0.0
-        for k in range(lo, hi):
-            who = 1 if k == 0 else 0
-            for j in range(no):
-                xk[own[j]] = x[r, cur, k, j]
-                xb[own[j]] = 0.0
-            for e in range(indptr[k], indptr[k + 1]):
-                w = weights[e]
-                i = indices[e]
-                for j in range(no):
-                    xb[own[j]] += w * x[r, cur, i, j]
-            # stage cost
-            c = 0.0
-            for a in range(n):
-                for b in range(n):
-                    c += mats[iq, a, b] * xk[a] * xk[b]
-            for a in range(n):
-                v = xk[a]
-                for b in range(n):
-                    v -= mats[isg, a, b] * xb[b]
-                d[a] = v
-            for a in range(n):
-                for b in range(n):
-                    c += mats[iqb, a, b] * d[a] * d[b]
-            if not terminal:
-                for j in range(m):
-                    v = -gains[step, who, j, 2 * n]
-                    for l in range(n):
-                        v -= gains[step, who, j, l] * xk[l] + gains[step, who, j, n + l] * xb[l]
-                    u[j] = v
-                for a in range(m):
-                    for b in range(m):
-                        c += mats[MAT_R, a, b] * u[a] * u[b]
-            cost[r, k] += scale * c
-            if save:
-                th2 = 0.0
-                for pp in range(p):
-                    th = 0.0
-                    for a in range(n):
-                        th += mats[MAT_C, pp, a] * xk[a]
-                    th2 += th * th
-                th_sum += th2
-                pw_sum += np.exp(-pw * th2)
-                for j in range(no):
-                    sums[j] += xk[own[j]]
-            if terminal:
-                continue
-            row = z_row + k - lo
-            for j in range(no):
-                o = own[j]
-                dr = 0.0
-                for l in range(m):
-                    dr += mats[MAT_B, o, l] * u[l]
-                for l in range(n):
-                    dr += mats[MAT_A, o, l] * xk[l] + mats[MAT_GAMMA, o, l] * xb[l]
-                v = xk[o] + (dt * dr + noise[r, o])
-                for l in range(qo):
-                    v += mats[MAT_DO, j, l] * z[r, z_step, row, l]
-                x[r, nxt, k, j] = v
-                if not abs(v) <= OVERFLOW:
-                    flag = 1.0
-        for j in range(no):
-            part[r, chunk, j] = sums[j]
-        part[r, chunk, no] = th_sum
-        part[r, chunk, no + 1] = pw_sum
-        part[r, chunk, no + 2] = flag
+        graph_pass_generic(model, plan, graph, gb, step, r0, r1, chunk, z, z_step, z_row, terminal, save)
 
 
 @kernel
