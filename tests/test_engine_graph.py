@@ -290,6 +290,9 @@ def test_compare_on_a_ring_threads_the_network_to_engine_and_theory():
     assert [c.component for c in cmp.checks if c.quantity == "cost_agent"] == [str(k) for k in range(12)]
     assert d["exploitability"] >= 0.0 and "exploitability_mean" in d
     assert "over the agents of ring(degree=2)" in cmp.summary()
+    from beamswarm.testing import reproduce_command
+
+    assert "network=network" in reproduce_command(cmp, scenario="scenarios/paper.toml")
     with pytest.raises(ModelError, match="coupling"):
         compare(model, "mfg", n_agents=12, replicates=3, steps=2, network=RING, coupling=True)
     with pytest.raises(ModelError, match="best-response"):

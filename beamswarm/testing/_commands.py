@@ -47,8 +47,9 @@ def reproduce_command(comparison, *, scenario=None, alpha=None) -> str:
     path = scenario_path(scenario)
     if scenario is not None:
         _check_scenario(scenario, comparison.state_names)
+    network = getattr(res, "network", None)
     cli_ok = (path is not None and res.save_every == _default_save_every(res.steps)
-              and res.replicate_offset == 0
+              and res.replicate_offset == 0 and network is None
               and ((best and res.policy == "mfg") or (res.deviator is None and res.policy in POLICIES)))
     if cli_ok:
         words = ["beamswarm", "simulate", path, "--agents", res.n_agents, "--replicates", res.replicates,
@@ -65,10 +66,14 @@ def reproduce_command(comparison, *, scenario=None, alpha=None) -> str:
         args.append("deviator=deviator")
     if res.coupling:
         args.append("coupling=True")
+    if network is not None:
+        args.append("network=network")
     if res.save_every != _default_save_every(res.steps):
         args.append(f"save_every={res.save_every}")
     args.append(f"alpha={alpha:g}")
     where = (f"the model of {path}" if path else "the model the comparison was made of")
+    if network is not None:
+        where += f"; network: the graph {network['label']} (seed {network['seed']})"
     return f"beamswarm.compare(model, {policy}, {', '.join(args)})  # model: {where}"
 
 
