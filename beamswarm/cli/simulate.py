@@ -6,7 +6,7 @@ import os
 
 from ..errors import SimulationError
 from ..policy import POLICIES
-from ._common import dump_json, int_at_least, load, non_negative_int, positive_int
+from ._common import dump_json, int_at_least, load, network_spec, non_negative_int, positive_int
 
 
 def register(sub):
@@ -39,6 +39,9 @@ def register(sub):
     p.add_argument("--snr-db", type=float, default=None,
                    help="with --threshold: also check the on-off keying bit-error rate at this SNR (dB, at "
                         "perfect alignment)")
+    p.add_argument("--network", type=network_spec, default=None, metavar="KIND[:k=v,...]",
+                   help="interaction graph, overriding the scenario's [network] (drawn at N), e.g. ring:degree=4, "
+                        "erdos-renyi:p=0.2,seed=3, geometric:radius=0.3,isolated=self, complete")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
@@ -71,7 +74,7 @@ def run(args):
                   deviator=BEST_RESPONSE if best else None, coupling=args.coupling,
                   threads=args.threads or os.cpu_count() or 1,
                   alpha=DEFAULT_ALPHA if args.alpha is None else args.alpha, progress=True, tau=args.threshold,
-                  snr_db=args.snr_db)
+                  snr_db=args.snr_db, network=args.network if args.network is not None else scenario.network)
     if args.json:
         print(dump_json({"scenario": scenario.name, **cmp.to_dict(), "policy_note": note}))
     else:
