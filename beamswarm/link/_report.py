@@ -407,7 +407,7 @@ def link_report(model, policy=None, *, n_agents, replicates, steps, tau, snr_db,
     ----------
     model : LQModel
     policy : str or AffinePolicy, optional
-        Default :func:`beamswarm.compare.default_policy` (the limit equilibrium).
+        Default :func:`beamswarm.policy.default_policy` (the limit equilibrium).
     n_agents, replicates, steps : int
         ``N >= 2``, ``R >= 2``, Euler steps ``K``.
     tau : float
@@ -428,7 +428,7 @@ def link_report(model, policy=None, *, n_agents, replicates, steps, tau, snr_db,
     from ._law import require_optics
 
     require_optics(model)
-    from ..compare import default_policy
+    from ..policy import default_policy
 
     t0 = _time.perf_counter()
     if not 0.0 < float(alpha) < 1.0:
