@@ -63,6 +63,7 @@ from ..errors import SimulationError
 from ..policy import resolve_policy
 from ._plan import _Plan
 from ._rng import resolve_seed
+from ..model.timevar import is_time_varying
 from ._graph_runner import GraphRunner, agent_cost_summary
 from ._runner import _check_status, _InjectedStreams, _RandomStreams, _run_chunked, _run_replicates, _Store
 from .result import SimulationResult, grid_sums
@@ -248,6 +249,9 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
             f"(their synchronous coupling is defined for the complete graph); run with coupling=False, or "
             f"network=None"
         )
+    if net is not None and is_time_varying(model):
+        raise SimulationError(f"network: time-varying coefficients are not available on the interaction network "
+                              f"'{net.label}' (its kernels read constant matrices); use network=None")
     plan = _Plan(model, policy, deviator, N, n_steps, every, coupling, injected)
     if net is None:
         new_store = lambda count: _Store(plan, count, return_final_states)  # noqa: E731
