@@ -272,6 +272,11 @@ class ExactColumns:
         self.limit_continuous = exact_cost(model, self.policy, n_agents=math.inf)
         self._cache = {}
 
+    def precompute(self, agents) -> None:
+        """The columns of every N not computed yet (a cluster's client does this while its workers run)."""
+        for N in agents:
+            self(N)
+
     def __call__(self, N: int) -> dict:
         if N not in self._cache:
             from ..compare import exact_reference

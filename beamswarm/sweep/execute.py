@@ -196,6 +196,8 @@ def sweep(model, policy=None, *, n_agents, replicates, steps=None, seed=0, batch
     with progress_bar(len(plan.units()), progress) as bar:
         for N, b, data in run_units(model, pol, plan, plan.units(), executor=executor, client=client,
                                     retries=retries, threads=threads, _delay=_delay):
+            if not done and (executor is not None or client is not None):
+                exact.precompute(plan.agents)    # here, while the workers run the other units
             done[(N, b)] = data
             bar.set_postfix_str(f"N={N} batch {b + 1}/{plan.batches}")
             bar.update(1)

@@ -304,6 +304,8 @@ def run_sweep(model, *, n_agents, replicates, out, policy=None, steps=None, seed
             for N, b, data in run_units(model, pol, plan, work, executor=executor, client=client, retries=retries,
                                         threads=threads, _delay=_delay):
                 bar.set_postfix_str(f"N={N} batch {b + 1}/{plan.batches}")
+                if executor is not None or client is not None:
+                    exact.precompute(plan.agents)    # here, while the workers run the other units
                 store.save_batch(N, b, data, _batch_meta(plan, fingerprint, N, b))
                 loaded[(N, b)] = data
                 result = assemble(model, every, exact, batches_of)
