@@ -31,12 +31,12 @@ with probability at most ``alpha``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from .errors import ModelError
-from .policy import POLICIES, AffinePolicy, default_policy, resolve_policy
+from .policy import POLICIES, default_policy, resolve_policy
 from .stats import stderr, two_sided_p, z_score
 from .tables import LongTable
 

@@ -100,7 +100,7 @@ def plot_gap_vs_n(table, ax=None, *, level=0.95, fit=None):
     if ax is None:
         _, ax = plt.subplots(figsize=(6.5, 4.2))
     N = table["N"].to_numpy(dtype=float)
-    g, se = table["gap_mean"].to_numpy(), table["gap_stderr"].to_numpy()
+    g = table["gap_mean"].to_numpy()
     h = _ci(table, "gap_stderr", level).to_numpy()
     ax.errorbar(N, np.abs(g), yerr=np.minimum(h, 0.999 * np.abs(g)), fmt="o", ms=4, capsize=3,
                 label=f"Monte Carlo (coupled, control variate), {level:.0%} CI")

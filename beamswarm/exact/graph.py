@@ -52,12 +52,12 @@ import numpy as np
 
 from .._ivp import integrate
 from ..errors import ModelError, SolverError
-from ..policy import AffinePolicy, resolve_policy
+from ..policy import resolve_policy
 from ..tables import LongTable
 from . import _lq
 from ._coupled import pair_weight
 from ._gains import evaluator
-from .moments import check_steps, gaussian_attenuation
+from .moments import check_steps, gaussian_attenuation, moment_scales
 
 GRAPH_METHODS = ("auto", "modal", "dense")
 #: Eigenvalues of ``S`` closer than this are one cluster (one ``Phi`` per pair of clusters):
@@ -413,9 +413,8 @@ def _modal_continuous(model, spec, pop, times, info):
     y = np.zeros(size)
     y[sl_phi] = np.broadcast_to(np.asarray(model.Sigma0, float), (P, n, n)).ravel()
     y[sl_eta] = model.x0
-    xs = max(1.0, float(np.max(np.abs(model.x0))))
-    ps = max(1.0, float(np.max(np.abs(model.Sigma0))), float(np.max(np.abs(mo.DD + mo.C0), initial=0.0)) * T)
-    js = max(1.0, xs * xs * float(np.max(np.abs(mo.W))) * T)
+    xs, ps, js = moment_scales(model, noise=float(np.max(np.abs(mo.DD + mo.C0), initial=0.0)),
+                               weight=float(np.max(np.abs(mo.W))))
     atol = np.empty(size)
     atol[sl_phi] = ps
     atol[sl_psi] = ps
@@ -476,7 +475,7 @@ class _Dense:
         self.dev_agent = dev_agent
         self.Wc = pair_weight(model.Q, model.Qbar, model.S)
         self.W_T = pair_weight(model.Q_T, model.Qbar_T, model.S_T)
-        N, n = self.N, self.n
+        N = self.N
         DD = model.D @ model.D.T
         C0 = model.D0 @ model.D0.T
         self.Sigma = np.kron(np.eye(N), DD) + np.kron(np.ones((N, N)), C0)
@@ -596,9 +595,8 @@ def _dense_continuous(model, net, pop, dev, dev_agent, times, info):
         return out
 
     y0 = np.concatenate([de.mu0, de.P0.ravel(), model.x0, np.zeros(N)])
-    xs = max(1.0, float(np.max(np.abs(model.x0))))
-    ps = max(1.0, float(np.max(np.abs(model.Sigma0))), float(np.max(np.abs(de.Sigma), initial=0.0)) * T)
-    js = max(1.0, xs * xs * float(np.max(np.abs(de.Wc))) * T)
+    xs, ps, js = moment_scales(model, noise=float(np.max(np.abs(de.Sigma), initial=0.0)),
+                               weight=float(np.max(np.abs(de.Wc))))
     atol = np.empty(size)
     atol[sl_mu] = xs
     atol[sl_P] = ps
@@ -763,7 +761,6 @@ class _AgentProblem:
 
     def open(self, K, L, k):
         """Agent k's control free: ``(calA_0, b)``."""
-        m = self.model
         calA, b = self.closed(K, L, k)
         FZ = np.hstack([K, L]) @ self.Z
         return calA + self.calB @ FZ, b + self.calB @ k

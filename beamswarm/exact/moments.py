@@ -218,6 +218,16 @@ def _assemble(model, cp: Coupled, times, mu, P, Y, eta, J0, J1, **info) -> Exact
 
 
 # ------------------------------------------------------------------ continuous time
+def moment_scales(model, *, noise: float, weight: float):
+    """Absolute scales of the moment equations' blocks (their ``atol`` is ``RTOL`` times these):
+    the mean ``~ |x0|``, the covariances ``~ |Sigma0| + |noise rate| T``, the cost integrals
+    ``~ |x0|^2 |weight| T``, each at least 1."""
+    xs = max(1.0, float(np.max(np.abs(model.x0))))
+    ps = max(1.0, float(np.max(np.abs(model.Sigma0))), noise * model.T)
+    js = max(1.0, xs * xs * weight * model.T)
+    return xs, ps, js
+
+
 def _continuous(model, cp: Coupled, pop, dev, times) -> ExactCost:
     n, T = model.n, model.T
     n2 = 2 * n
@@ -254,12 +264,10 @@ def _continuous(model, cp: Coupled, pop, dev, times) -> ExactCost:
         return out
 
     y0 = np.concatenate([cp.mu0, cp.P0.ravel(), cp.Y0.ravel(), model.x0, [0.0, 0.0]])
-    xs = max(1.0, float(np.max(np.abs(model.x0))))
     # scales: the largest blocks over the breakpoints (interpolation stays between them)
     cps = [cp.at(frozen(model, t)) for t in breakpoints(model)] if tv else [cp]
-    sw = max(float(np.max(np.abs(c.Sigma_w), initial=0.0)) for c in cps)
-    ps = max(1.0, float(np.max(np.abs(model.Sigma0))), sw * T)
-    js = max(1.0, xs * xs * max(float(np.max(np.abs(c.W))) for c in cps) * T)
+    xs, ps, js = moment_scales(model, noise=max(float(np.max(np.abs(c.Sigma_w), initial=0.0)) for c in cps),
+                               weight=max(float(np.max(np.abs(c.W))) for c in cps))
     atol = np.empty(size)
     atol[sl_mu] = xs
     atol[sl_P] = ps

@@ -33,7 +33,7 @@ from scipy import stats
 
 from ..errors import ModelError, SolverError
 from ..exact import exact_cost
-from ..policy import POLICIES, resolve_policy
+from ..policy import resolve_policy
 from ..tables import LongTable
 from ._estimate import Estimate, mean_estimate, mean_path_estimate, z_score
 from ._law import theta_law

@@ -107,7 +107,6 @@ def solve_dense(model, concept: str) -> DenseSolution:
     tv = is_time_varying(model)
     breaks = breakpoints(model)
     n, T = model.n, model.T
-    G = None if tv else model.G
     mT = frozen(model, T)
     phiT = eq.riccati_terminal(mT)
     KT = eq.fb_terminal(mT, concept)

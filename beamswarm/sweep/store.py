@@ -34,6 +34,7 @@ import json
 import os
 import socket
 import tempfile
+import time
 import warnings
 from dataclasses import asdict, fields
 from pathlib import Path
