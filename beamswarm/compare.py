@@ -554,6 +554,14 @@ def compare(model, policy=None, *, n_agents, replicates, steps=None, rng=None, d
         raise ModelError(f"alpha: expected a level in (0, 1), got {alpha!r}")
     if isinstance(replicates, int) and not isinstance(replicates, bool) and replicates < 2:
         raise ModelError(f"replicates: a comparison needs at least 2 replicates (standard errors), got {replicates}")
+    if tau is not None:
+        from .link import require_optics
+
+        require_optics(model)
+        if not 0.0 < float(tau) < 1.0:
+            raise ModelError(f"tau: expected an outage threshold in (0, 1), got {tau!r}")
+    elif snr_db is not None:
+        raise ModelError("snr_db: the bit-error rate is checked with an outage threshold tau; give tau too")
     steps = simulation_steps(steps)
     check_size(model, n_agents=n_agents, replicates=replicates, steps=steps, coupling=coupling, threads=threads,
                save_every=save_every)
@@ -573,14 +581,6 @@ def compare(model, policy=None, *, n_agents, replicates, steps=None, rng=None, d
     ref = exact_reference(model, pop, n_agents=n_agents, steps=steps, deviator=deviator, network=net,
                           exploitability="both" if exploitability else "none", coupling=coupling)
     dev = ref.best_response.policy if ref.best_response is not None else deviator
-    if tau is not None:
-        from .link import require_optics
-
-        require_optics(model)
-        if not 0.0 < float(tau) < 1.0:
-            raise ModelError(f"tau: expected an outage threshold in (0, 1), got {tau!r}")
-    elif snr_db is not None:
-        raise ModelError("snr_db: the bit-error rate is checked with an outage threshold tau; give tau too")
     res = simulate(model, pop, n_agents=n_agents, replicates=replicates, steps=steps, rng=rng, threads=threads,
                    coupling=coupling, deviator=dev, progress=progress, save_every=save_every, network=net,
                    return_final_states=tau is not None)
@@ -595,6 +595,5 @@ def compare(model, policy=None, *, n_agents, replicates, steps=None, rng=None, d
 
 
 __all__ = ["compare", "Comparison", "Check", "ExactReference", "exact_reference", "mean_field_value", "default_policy",
-           "link_checks",
-           "make_checks", "DEFAULT_ALPHA", "BEST_RESPONSE", "PER_AGENT_CHECKS", "GRAPH_EXPLOITABILITY_LIMIT",
+           "link_checks", "make_checks", "DEFAULT_ALPHA", "BEST_RESPONSE", "PER_AGENT_CHECKS", "GRAPH_EXPLOITABILITY_LIMIT",
            "GRAPH_EXPLOITABILITY_AGENTS_LIMIT"]
