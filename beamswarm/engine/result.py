@@ -7,6 +7,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..errors import SimulationError
+from ..stats import stderr
 
 
 def grid_sums(mean_paths, theta_sq_paths, power_paths, chaos_paths):
@@ -130,7 +131,7 @@ class SimulationResult:
     @property
     def cost_stderr(self) -> float:
         """Standard error of :attr:`cost_mean`: ``std(cost, ddof=1) / sqrt(R)`` (NaN if R = 1)."""
-        return _stderr(self.cost)
+        return stderr(self.cost)
 
     @property
     def cost_agent0_mean(self) -> float:
@@ -138,7 +139,7 @@ class SimulationResult:
 
     @property
     def cost_agent0_stderr(self) -> float:
-        return _stderr(self.cost_agent0)
+        return stderr(self.cost_agent0)
 
     @property
     def cost_gap(self) -> np.ndarray | None:
@@ -209,7 +210,7 @@ class SimulationResult:
         if self.twin_cost is not None:
             lines.append(f"chaos at T        {self.chaos_T:.6g}  (E|x_T - twin_T|^2)")
             gap = self.cost_gap
-            lines.append(f"cost - twin cost  {np.mean(gap):.6g} +- {_stderr(gap):.3g}")
+            lines.append(f"cost - twin cost  {np.mean(gap):.6g} +- {stderr(gap):.3g}")
         lines.append(f"{self.agent_steps_per_s:.4g} agent-steps/s on {self.threads} thread(s), "
                      f"{self.wall_time:.3g} s")
         return "\n".join(lines)
@@ -218,13 +219,6 @@ class SimulationResult:
         return (f"SimulationResult(policy={self.policy!r}, n_agents={self.n_agents}, replicates={self.replicates}, "
                 f"steps={self.steps}, cost_mean={self.cost_mean:.6g}, cost_stderr={self.cost_stderr:.3g}, "
                 f"seed={self.seed})")
-
-
-def _stderr(values) -> float:
-    values = np.asarray(values)
-    if values.size < 2:
-        return float("nan")
-    return float(np.std(values, ddof=1) / np.sqrt(values.size))
 
 
 _SAME = ("policy", "deviator", "n_agents", "steps", "dt", "T", "save_every", "seed", "coupling", "state_names",

@@ -35,6 +35,7 @@ from ..errors import ModelError, SolverError
 from ..exact import exact_cost
 from ..policy import resolve_policy
 from ..tables import LongTable
+from ..stats import two_sided_p
 from ._estimate import Estimate, mean_estimate, mean_path_estimate, z_score
 from ._law import theta_law
 from ._metrics import exact_outage, outage_threshold, time_average
@@ -454,7 +455,7 @@ def link_report(model, policy=None, *, n_agents, replicates, steps, tau, snr_db,
                  time_average(times, errs[m]))):
             z = z_score(est, exact_value)
             credible = m not in _INDICATORS or min(exact_value, 1.0 - exact_value) * NR >= MIN_EVENTS
-            p = float(2.0 * stats.norm.sf(abs(z))) if math.isfinite(z) else float("nan")
+            p = two_sided_p(z)
             checks.append(LinkCheck(f"{m}_{suffix}", est, float(exact_value), float(err), z, p,
                                     bool(math.isfinite(z) and credible)))
     mc = {m: mean_path_estimate(per_rep[m]) for m in LINK_METRICS}
