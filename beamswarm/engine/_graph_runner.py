@@ -16,7 +16,7 @@ from ..errors import SimulationError
 from ._kernels import graph as kg
 from ._kernels.layout import ChunkStreams
 from ._rng import CHUNK
-from ._runner import _BUFFER, _STEPS_PER_CALL, _Store
+from ._runner import _BUFFER, _STEPS_PER_CALL, _Store, initial_draws, step_draws
 
 #: Largest ``R N`` of the per-replicate per-agent costs kept in a result (32 MiB).
 AGENT_COST_LIMIT = 2 ** 22
@@ -73,24 +73,12 @@ class GraphRunner:
         a, b = lo - s_lo, hi - s_lo
         gb = self._batch(store, a, b)
         streams = streams_of(lo, hi)
-        zi = np.empty((Rb, N, plan.rank))
-        for j, stream in enumerate(streams):
-            for c, (ca, cb) in enumerate(plan.bounds):
-                stream.init(c, zi[j, ca:cb])
-        kg.graph_init(plan.kernel_model, plan.init_mean, plan.init_F, zi, gb)
-        del zi
+        kg.graph_init(plan.kernel_model, plan.init_mean, plan.init_F, initial_draws(plan, streams), gb)
         z = np.empty((Rb, kb, N, plan.qo))
         dW0 = np.zeros((Rb, kb, plan.q0e))
         for i0 in range(0, steps, kb):
             i1 = min(steps, i0 + kb)
-            for j, stream in enumerate(streams):
-                if plan.nchunks == 1:
-                    stream.own_noise(0, i0, z[j, :i1 - i0])
-                else:  # each chunk's stream, step by step
-                    for k in range(i1 - i0):
-                        for c, (ca, cb) in enumerate(plan.bounds):
-                            stream.own_noise(c, i0 + k, z[j, k:k + 1, ca:cb])
-                stream.common(i0, dW0[j, :i1 - i0])
+            step_draws(plan, streams, i0, i1, z, dW0)
             kg.graph_run_block(plan.kernel_model, plan.kernel_plan, self.graph, gb, i0, i1, z, dW0)
             tick(Rb * (i1 - i0))
         if store.final is not None:

@@ -91,6 +91,27 @@ def _final_states(plan, xa, x, out):
 
 
 # --------------------------------------------------------------------------- single-chunk driver
+def initial_draws(plan, streams) -> np.ndarray:
+    """The standard normals of the initial states of a batch of replicates, ``(R_b, N, rank)``."""
+    zi = np.empty((len(streams), plan.N, plan.rank))
+    for j, stream in enumerate(streams):
+        for c, (ca, cb) in enumerate(plan.bounds):
+            stream.init(c, zi[j, ca:cb])
+    return zi
+
+
+def step_draws(plan, streams, i0, i1, z, dW0) -> None:
+    """The own and common noise of steps ``i0 .. i1-1`` of a batch, into ``z`` and ``dW0``."""
+    for j, stream in enumerate(streams):
+        if plan.nchunks == 1:
+            stream.own_noise(0, i0, z[j, :i1 - i0])
+        else:  # each chunk's stream, step by step
+            for k in range(i1 - i0):
+                for c, (ca, cb) in enumerate(plan.bounds):
+                    stream.own_noise(c, i0 + k, z[j, k:k + 1, ca:cb])
+        stream.common(i0, dW0[j, :i1 - i0])
+
+
 def _run_batch(plan, streams_of, lo, hi, store, s_lo, tick):
     """Replicates ``lo .. hi-1`` (local indices), whole, in lockstep, in one thread."""
     Rb = hi - lo
@@ -99,24 +120,13 @@ def _run_batch(plan, streams_of, lo, hi, store, s_lo, tick):
     a, b = lo - s_lo, hi - s_lo
     batch = plan.batch(Rb, store.grid[a:b], store.scalars[a:b], store.status[a:b])
     streams = streams_of(lo, hi)
-    zi = np.empty((Rb, N, plan.rank))
-    for j, stream in enumerate(streams):
-        for c, (ca, cb) in enumerate(plan.bounds):
-            stream.init(c, zi[j, ca:cb])
-    kn.init_block(plan.kernel_model, plan.kernel_plan, plan.init_mean, plan.init_F, zi, batch)
-    del zi
+    kn.init_block(plan.kernel_model, plan.kernel_plan, plan.init_mean, plan.init_F, initial_draws(plan, streams),
+                  batch)
     z = np.empty((Rb, kb, N, plan.qo))
     dW0 = np.zeros((Rb, kb, plan.q0e))
     for i0 in range(0, steps, kb):
         i1 = min(steps, i0 + kb)
-        for j, stream in enumerate(streams):
-            if plan.nchunks == 1:
-                stream.own_noise(0, i0, z[j, :i1 - i0])
-            else:  # each chunk's stream, step by step
-                for k in range(i1 - i0):
-                    for c, (ca, cb) in enumerate(plan.bounds):
-                        stream.own_noise(c, i0 + k, z[j, k:k + 1, ca:cb])
-            stream.common(i0, dW0[j, :i1 - i0])
+        step_draws(plan, streams, i0, i1, z, dW0)
         kn.run_block(plan.kernel_model, plan.kernel_plan, batch, i0, i1, z, dW0)
         tick(Rb * (i1 - i0))
     if store.final is not None:
