@@ -43,7 +43,10 @@ class _Plan:
             tv = None
         self.coupling = bool(coupling)
         n, m = model.n, model.m
-        self.n, self.m, self.p = n, m, model.C.shape[0]
+        # a model without an output map runs with one zero output row (the kernels' layout has p >= 1);
+        # its tracking-error and power statistics are reported as NaN (beamswarm.engine.simulate)
+        self.C = model.C if model.has_tracking_error else np.zeros((1, n))
+        self.n, self.m, self.p = n, m, self.C.shape[0]
         shared = np.array(model.shared, dtype=bool)
         self.own = np.flatnonzero(~shared).astype(np.int64)
         self.shr = np.flatnonzero(shared).astype(np.int64)
@@ -97,7 +100,7 @@ class _Plan:
         for index, mat in ((kn.MAT_A, model.A), (kn.MAT_B, model.B), (kn.MAT_GAMMA, model.Gamma), (kn.MAT_Q, model.Q),
                            (kn.MAT_R, model.R), (kn.MAT_QBAR, model.Qbar), (kn.MAT_S, model.S),
                            (kn.MAT_Q_T, model.Q_T), (kn.MAT_QBAR_T, model.Qbar_T), (kn.MAT_S_T, model.S_T),
-                           (kn.MAT_C, model.C), (kn.MAT_D0, self.D0), (kn.MAT_DO, self.Do)):
+                           (kn.MAT_C, self.C), (kn.MAT_D0, self.D0), (kn.MAT_DO, self.Do)):
             mats[index, :mat.shape[0], :mat.shape[1]] = mat
         # the bulk update x_o <- Phi x_o + c + Do z: Phi = I + dt d(drift_o)/d(x_o)
         AK = model.A[None] - model.B[None] @ Kg
