@@ -102,25 +102,7 @@ class _Plan:
                            (kn.MAT_Q_T, model.Q_T), (kn.MAT_QBAR_T, model.Qbar_T), (kn.MAT_S_T, model.S_T),
                            (kn.MAT_C, self.C), (kn.MAT_D0, self.D0), (kn.MAT_DO, self.Do)):
             mats[index, :mat.shape[0], :mat.shape[1]] = mat
-        # the bulk update x_o <- Phi x_o + c + Do z: Phi = I + dt d(drift_o)/d(x_o)
-        AK = model.A[None] - model.B[None] @ Kg
-        GL = model.Gamma[None] - model.B[None] @ Lg
-        I = np.eye(no)
-        ix = np.ix_(np.arange(steps), own, own)
-        Phi = np.ascontiguousarray(I + dt * (AK[ix] - GL[ix] / (n_agents - 1)))
-        Phiy = np.ascontiguousarray(I + dt * AK[ix])
-        # quadratic part of the bulk's stage cost, per step (see beamswarm.engine._kernels.replicate._bulk_cost)
-        E = np.eye(n)[:, own]
-        slope = -1.0 / (n_agents - 1)
-        Md = E - slope * model.S @ E
-        Mu = -(Kg @ E + slope * Lg @ E)
-        KE = Kg @ E
-        MdT = E - slope * model.S_T @ E
-        H = np.zeros((steps + 1, 2, no, no))
-        H[:steps, 0] = E.T @ model.Q @ E + Md.T @ model.Qbar @ Md + np.swapaxes(Mu, 1, 2) @ model.R @ Mu
-        H[:steps, 1] = E.T @ (model.Q + model.Qbar) @ E + np.swapaxes(KE, 1, 2) @ model.R @ KE
-        H[steps, 0] = E.T @ model.Q_T @ E + MdT.T @ model.Qbar_T @ MdT
-        H[steps, 1] = E.T @ (model.Q_T + model.Qbar_T) @ E
+        Phi, Phiy, H = _bulk_maps(model, Kg, Lg, own, n, dt, n_agents)
         # save grid
         idx = np.arange(0, steps + 1, save_every)
         if idx[-1] != steps:
@@ -148,7 +130,7 @@ class _Plan:
         """Per-step ``mats``, ``Phi``, ``Phiy`` and ``H`` from the coefficients ``cf`` stacked on the
         left points (:class:`beamswarm.model.timevar.GridCoefficients`; terminal weights at T): the
         same formulas as for a constant model, step by step."""
-        steps, n, own, no, dt, N = self.steps, self.n, self.own, self.no, self.dt, self.N
+        steps, n, own, dt, N = self.steps, self.n, self.own, self.dt, self.N
         mats = np.repeat(mats0[None], steps, axis=0)
         Do = cf.D[:, own][:, :, self.cols] * scale
         D0 = cf.D0[:, :, self.cols0] * scale
@@ -157,24 +139,7 @@ class _Plan:
                              (kn.MAT_DO, Do)):
             mats[:, index] = 0.0
             mats[:, index, :stack.shape[1], :stack.shape[2]] = stack
-        AK = cf.A - cf.B @ Kg
-        GL = cf.Gamma - cf.B @ Lg
-        I = np.eye(no)
-        ix = np.ix_(np.arange(steps), own, own)
-        Phi = np.ascontiguousarray(I + dt * (AK[ix] - GL[ix] / (N - 1)))
-        Phiy = np.ascontiguousarray(I + dt * AK[ix])
-        E = np.eye(n)[:, own]
-        slope = -1.0 / (N - 1)
-        Md = E - slope * cf.S @ E
-        Mu = -(Kg @ E + slope * Lg @ E)
-        KE = Kg @ E
-        MdT = E - slope * cf.S_T @ E
-        tr = lambda X: np.swapaxes(X, -1, -2)  # noqa: E731
-        H = np.zeros((steps + 1, 2, no, no))
-        H[:steps, 0] = E.T @ cf.Q @ E + tr(Md) @ cf.Qbar @ Md + tr(Mu) @ cf.R @ Mu
-        H[:steps, 1] = E.T @ (cf.Q + cf.Qbar) @ E + tr(KE) @ cf.R @ KE
-        H[steps, 0] = E.T @ cf.Q_T @ E + MdT.T @ cf.Qbar_T @ MdT
-        H[steps, 1] = E.T @ (cf.Q_T + cf.Qbar_T) @ E
+        Phi, Phiy, H = _bulk_maps(cf, Kg, Lg, own, n, dt, N)
         return np.ascontiguousarray(mats), Phi, Phiy, H
 
     def batch(self, replicates, grid, scalars, status):
@@ -186,3 +151,31 @@ class _Plan:
     def normals(self, replicates: int) -> int:
         """Standard normals one run of ``replicates`` replicates draws."""
         return replicates * (self.N * self.rank + self.steps * (self.N * self.qo + self.q0e))
+
+
+def _bulk_maps(c, Kg, Lg, own, n, dt, n_agents):
+    """The bulk update and cost maps per step from coefficients ``c`` (the model, or its
+    coefficients stacked on the left points): ``Phi = I + dt (A - B K - (Gamma - B L)/(N-1))_oo``
+    and ``Phiy`` (the twins, no mean term) for ``x_o <- Phi x_o + c + Do z``; ``H`` the quadratic
+    part of the bulk's stage cost (``[:, 0]`` agents, ``[:, 1]`` twins, row ``steps`` terminal;
+    see beamswarm.engine._kernels.replicate._bulk_cost)."""
+    steps, no = Kg.shape[0], own.size
+    tr = lambda X: np.swapaxes(X, -1, -2)  # noqa: E731
+    AK = c.A - c.B @ Kg
+    GL = c.Gamma - c.B @ Lg
+    I = np.eye(no)
+    ix = np.ix_(np.arange(steps), own, own)
+    Phi = np.ascontiguousarray(I + dt * (AK[ix] - GL[ix] / (n_agents - 1)))
+    Phiy = np.ascontiguousarray(I + dt * AK[ix])
+    E = np.eye(n)[:, own]
+    slope = -1.0 / (n_agents - 1)
+    Md = E - slope * c.S @ E
+    Mu = -(Kg @ E + slope * Lg @ E)
+    KE = Kg @ E
+    MdT = E - slope * c.S_T @ E
+    H = np.zeros((steps + 1, 2, no, no))
+    H[:steps, 0] = E.T @ c.Q @ E + tr(Md) @ c.Qbar @ Md + tr(Mu) @ c.R @ Mu
+    H[:steps, 1] = E.T @ (c.Q + c.Qbar) @ E + tr(KE) @ c.R @ KE
+    H[steps, 0] = E.T @ c.Q_T @ E + MdT.T @ c.Qbar_T @ MdT
+    H[steps, 1] = E.T @ (c.Q_T + c.Qbar_T) @ E
+    return Phi, Phiy, H
