@@ -35,6 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .defaults import SAMPLER
 from .errors import ModelError
 from .policy import POLICIES, default_policy, resolve_policy
 from .stats import stderr, two_sided_p, z_score
@@ -502,7 +503,7 @@ def make_checks(res, ref: ExactReference, state_names) -> tuple:
 
 def compare(model, policy=None, *, n_agents, replicates, steps=None, rng=None, deviator=None, coupling=False,
             threads=1, alpha=DEFAULT_ALPHA, save_every=None, progress=False, tau=None, snr_db=None, network=None,
-            exploitability=True) -> Comparison:
+            exploitability=True, sampler=SAMPLER) -> Comparison:
     """Run the Monte Carlo engine and set it beside the exact finite-N theory.
 
     Parameters
@@ -542,6 +543,8 @@ def compare(model, policy=None, *, n_agents, replicates, steps=None, rng=None, d
     exploitability : bool
         Also compute the exploitability of MFG policies (on a network: every agent's, when
         ``N n <= GRAPH_EXPLOITABILITY_LIMIT``).
+    sampler : {"lanes", "sfc64"}
+        The engine's normal sampler (:func:`beamswarm.engine.simulate`).
 
     Returns
     -------
@@ -583,7 +586,7 @@ def compare(model, policy=None, *, n_agents, replicates, steps=None, rng=None, d
     dev = ref.best_response.policy if ref.best_response is not None else deviator
     res = simulate(model, pop, n_agents=n_agents, replicates=replicates, steps=steps, rng=rng, threads=threads,
                    coupling=coupling, deviator=dev, progress=progress, save_every=save_every, network=net,
-                   return_final_states=tau is not None)
+                   return_final_states=tau is not None, sampler=sampler)
     J, note = (mean_field_value(model, pop.name, ref.limit_continuous.J_population) if pop.name in POLICIES
                else (float("nan"), None))
     checks = make_checks(res, ref, model.state_names)

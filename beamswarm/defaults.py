@@ -22,6 +22,12 @@ SOLVER_STEPS = 2000
 SIMULATION_STEPS = 1000
 
 
+#: The Monte Carlo engine's normal sampler (:mod:`beamswarm.engine._normal`): ``"lanes"``, vectorised
+#: SFC64 lanes; ``"sfc64"`` is the original scalar sampler. Sweeps record it in every batch, so a
+#: folder written with the other sampler is refused rather than mixed.
+SAMPLER = "lanes"
+
+
 def solver_steps(steps=None, scenario=None) -> int:
     """Steps of a mean field solve: ``steps``, else ``scenario.solver['steps']``, else :data:`SOLVER_STEPS`."""
     return _pick(steps, None if scenario is None else scenario.solver.get("steps"), SOLVER_STEPS)

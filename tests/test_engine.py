@@ -298,12 +298,16 @@ def test_specialised_passes_match_the_generic_pass_bitwise():
             model, plan, batch = pass_case(g, no, qo, rows, coupling)
             z = g.standard_normal((1, 1, rows + 1, qo))
             for update, save in ((True, False), (True, True), (False, True)):
-                generic, special = copy_batch(batch), copy_batch(batch)
-                bulk.pass_generic(model, plan, generic, 2, 0, 1, 1, z, 0, 1, update, save)
-                bulk.bulk_pass(model, plan, special, 2, 0, 1, 1, z, 0, 1, update, save)
+                generic, special, pieces = copy_batch(batch), copy_batch(batch), copy_batch(batch)
+                bulk.pass_generic(model, plan, generic, 2, 0, 1, 1, z, 0, 1, update, save, 0, rows - 1)
+                bulk.bulk_pass(model, plan, special, 2, 0, 1, 1, z, 0, 1, update, save, 0, rows - 1)
+                # the chunk stepped in three pieces (the fused draws of run_chunked): the same sums
+                for k0, k1 in ((0, 5), (5, 6), (6, rows - 1)):
+                    bulk.bulk_pass(model, plan, pieces, 2, 0, 1, 1, z, 0, 1 + k0, update, save, k0, k1)
                 case = f"no={no}, qo={qo}, coupling={coupling}, update={update}, save={save} (seed {SEED})"
                 for name in ("x", "y", "part"):
                     assert np.array_equal(getattr(generic, name), getattr(special, name)), f"{name}: {case}"
+                    assert np.array_equal(getattr(generic, name), getattr(pieces, name)), f"{name} in pieces: {case}"
                 assert np.any(generic.part != 0.0), case
 
 
@@ -348,7 +352,7 @@ def test_overflow_flag_is_exact_at_the_threshold():
         for run in (bulk.pass_generic, bulk.bulk_pass):
             batch.x[...] = 1.0
             batch.x[0, 17, 1] = value
-            run(model, plan, batch, 0, 0, 1, 1, z, 0, 0, True, False)
+            run(model, plan, batch, 0, 0, 1, 1, z, 0, 0, True, False, 0, rows)
             assert batch.part[0, 1, flag] == (1.0 if flagged else 0.0), (value, run)
 
 
@@ -612,15 +616,28 @@ def test_bench_smoke(capsys):
     from beamswarm.cli import main
 
     assert main(["bench", "--agents", "300", "--steps", "4", "--threads", "2", "--network-agents", "400",
-                 "--json"]) == 0
+                 "--small-agents", "2,10", "--no-startup", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
+    assert [s["n_agents"] for s in out["small"]] == [2, 10]
+    assert all(s["agent_steps_per_s"] > 0 and s["cost_over_large"] > 0 for s in out["small"])
     assert {r["model"] for r in out["rows"]} == {"paper", "shared_los"}
     assert [r["network"] for r in out["rows"]][:3] == ["complete", "ring(10)", "erdos-renyi(20)"]
     assert {r["n_agents"] for r in out["rows"] if r["network"] != "complete"} == {400}
     row = out["rows"][0]
     for key in ("engine_agent_steps_per_s", "numpy_agent_steps_per_s", "rng_normals_per_s", "engine_over_numpy",
-                "engine_over_rng", "engine_peak_mb"):
+                "engine_over_rng", "engine_peak_mb", "rng_sfc64_normals_per_s", "engine_over_engine_sfc64"):
         assert row[key] > 0, key
+    assert row["sampler"] == "lanes"
+
+
+def test_bench_fresh_process_timings():
+    """The start-up measurements run real processes and return positive wall times."""
+    from beamswarm.engine.bench import first_call_overhead, startup_times
+
+    times = startup_times(repeat=1)
+    assert set(times) == {"import beamswarm", "beamswarm --help", "beamswarm solve scenarios/paper.toml"}
+    assert all(v > 0 for v in times.values())
+    assert math.isfinite(first_call_overhead(300, 1, repeat=1))
 
 
 def test_bench_numpy_baseline_is_the_same_scheme():
@@ -637,7 +654,8 @@ def test_bench_numpy_baseline_is_the_same_scheme():
 
 def test_analysis_script_smoke(monkeypatch, capsys):
     script = ROOT / "analysis" / "bench_engine.py"
-    monkeypatch.setattr(sys, "argv", [str(script), "--agents", "300", "--steps", "3", "--threads", "1"])
+    monkeypatch.setattr(sys, "argv", [str(script), "--agents", "300", "--steps", "3", "--threads", "1",
+                                      "--small-agents", "2", "--no-startup"])
     with pytest.raises(SystemExit) as exc:
         runpy.run_path(str(script), run_name="__main__")
     assert exc.value.code == 0

@@ -190,8 +190,9 @@ def test_constant_scenarios_are_bitwise_unchanged(root):
         sc = load_scenario(root / "scenarios" / f"{name}.toml")
         from beamswarm.policy import default_policy
 
+        # the sampler the numbers were recorded with (the default sampler draws other numbers)
         cmp = compare(sc.model, default_policy(sc.model), n_agents=20, replicates=50, steps=50, rng=3, coupling=True,
-                      threads=1)
+                      threads=1, sampler="sfc64")
         from beamswarm.cli._common import dump_json
 
         got = _numbers(json.loads(dump_json(cmp.to_dict())))

@@ -35,6 +35,10 @@ def register(sub):
                    help="skip the interaction-graph rows (ring of degree 10, Erdos-Renyi of mean degree 20)")
     p.add_argument("--network-agents", type=_agents, default=None,
                    help="comma-separated population sizes of the graph rows (default: 100000)")
+    p.add_argument("--small-agents", type=_agents, default=None,
+                   help="comma-separated small populations timed with many replicates (default: 2,10,100)")
+    p.add_argument("--no-startup", action="store_true",
+                   help="skip the fresh-process timings (import, --help, solve, first simulate call)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
@@ -44,7 +48,9 @@ def run(args):
 
     say = None if args.json else (lambda text: print(text, file=sys.stderr, flush=True))
     kw = {} if args.network_agents is None else {"network_agents": args.network_agents}
+    if args.small_agents is not None:
+        kw["small_agents"] = args.small_agents
     res = run_bench(agents=args.agents, steps=args.steps, threads=args.threads, progress=say,
-                    networks={} if args.no_networks else None, **kw)
+                    networks={} if args.no_networks else None, startup=not args.no_startup, **kw)
     print(dump_json(res.to_dict()) if args.json else res.summary())
     return 0

@@ -74,9 +74,23 @@ class _KernelCacheImpl(caching.CompileResultCacheImpl):
 
 
 class KernelCache(caching.FunctionCache):
-    """numba's function cache with the locators above."""
+    """numba's function cache with the locators above, loading without the registry refresh.
+
+    numba's ``load_overload`` first refreshes the target context: it imports and installs
+    every lowering registry (about 80 modules), 0.2-0.3 s on the first call of a process,
+    although machine code loaded from the cache is never lowered again. Here a load
+    initialises only the runtime (NRT) that the loaded code links against; a miss compiles
+    through numba's pipeline, which refreshes the contexts itself.
+    """
 
     _impl_class = _KernelCacheImpl
+
+    def load_overload(self, sig, target_context):
+        from numba.core.runtime import rtsys
+
+        rtsys.initialize(target_context)
+        with self._guard_against_spurious_io_errors():
+            return self._load_overload(sig, target_context)
 
 
 def kernel(func=None, *, parallel=False, fastmath=False):

@@ -1,4 +1,12 @@
-"""Standard normals for the Monte Carlo engine: SFC64 and a 256-layer ziggurat in numba.
+"""Standard normals for the Monte Carlo engine: SFC64 and the ziggurat in numba.
+
+Two samplers share the ziggurat construction below. ``"lanes"`` (the engine's default) advances
+:data:`LANES` independent SFC64 generators together, so that the compiler turns their rounds
+into vector instructions, and transforms their outputs in a branch-free pass with a 1024-layer
+ziggurat (:data:`LANES_LAYERS`); the rare draws outside the rectangles (0.4%) are finished afterwards, in position order, from a separate SFC64 tail
+stream. ``"sfc64"`` (the original sampler) is one SFC64 generator whose raw stream is numpy's
+bit for bit, with the 256-layer ziggurat described next. A stream's state tells which sampler it belongs to by its length (4 words for
+``"sfc64"``, :data:`STATE_WORDS` for ``"lanes"``), see :func:`fill_normals`.
 
 The bit generator is Chris Doty-Humphrey's SFC64 on a ``uint64[4]`` state ``(a, b, c, w)``
 (``w`` a counter),
@@ -24,6 +32,23 @@ draw for draw in the last bits (at most ``4e-14`` relative in ``10**7`` draws, w
 accepted by one and rejected by the other there, which would make the streams part). The
 distribution is the exact normal either way, up to the tables' rounding.
 
+The lanes sampler
+-----------------
+A state of :data:`STATE_WORDS` ``uint64`` words holds ``a, b, c, w`` of the :data:`LANES` lanes
+(``LANES`` words each, lane-major within each), the four words of the tail stream and the
+number ``p`` of normals drawn so far. Normal number ``p`` is the ziggurat of the next raw
+output of lane ``p mod LANES`` (10 bits of layer, 1 of sign, 52 of magnitude); when it falls
+outside the rectangles (0.4%), the wedge or tail test of that same draw, and any redraw, take
+their bits from the tail stream. The tail stream
+is consumed in the order of positions, so two fills of ``n`` and ``m`` normals give the same
+numbers as one fill of ``n + m`` whatever the alignment. Per position the arithmetic is the
+``"sfc64"`` sampler's with the larger tables (the sign is folded into a 2048-entry width
+table, an exact negation). Lanes and the tail stream are seeded
+from one :class:`numpy.random.SeedSequence` (``generate_state(3 (LANES + 1), uint64)``, three
+words each, ``w = 1``, 12 rounds discarded, as numpy seeds :class:`numpy.random.SFC64`), so
+each lane's raw stream is numpy's SFC64 from that state (tests). ``beamswarm bench`` reports
+both samplers' rates.
+
 The chunk-parallel driver of :mod:`beamswarm.engine._kernels` compiles ``_fill`` into its own
 code; every kernel's cache is stamped with all kernel files (:mod:`beamswarm.engine._jit`), so
 an edit here recompiles it.
@@ -36,6 +61,7 @@ import math
 import numba
 import numpy as np
 
+from ..defaults import SAMPLER
 from ._jit import kernel
 
 #: Layers of the ziggurat.
@@ -46,14 +72,32 @@ ZIGGURAT_R = 3.6541528853610088
 _WARMUP = 12
 
 
-def _ziggurat_tables():
+#: Layers of the ``"lanes"`` sampler's ziggurat (four times fewer draws outside the rectangles:
+#: 0.4% instead of 1.5%), and its base layer's right edge: the root of :func:`ziggurat_residual`.
+LANES_LAYERS = 1024
+LANES_R = 4.038849846109504
+
+
+def ziggurat_residual(r: float, layers: int) -> float:
+    """``v / x_1 + f(x_1) - 1`` for the edges built down from ``x_{layers-1} = r``: zero when the
+    top layer's rectangle ends at ``f(0) = 1`` (``1`` if the edges run past the top first)."""
+    v = r * math.exp(-0.5 * r * r) + math.sqrt(math.pi / 2.0) * math.erfc(r / math.sqrt(2.0))
+    x = r
+    for _ in range(layers - 2):
+        a = v / x + math.exp(-0.5 * x * x)
+        if a >= 1.0:
+            return 1.0
+        x = math.sqrt(-2.0 * math.log(a))
+    return v / x + math.exp(-0.5 * x * x) - 1.0
+
+
+def _ziggurat_tables(LAYERS=LAYERS, r=ZIGGURAT_R):
     """``(ki, wi, fi)``: acceptance bounds (``uint64``), layer widths / 2**52 and ``f`` at the edges.
 
-    Edges ``x_255 = r > x_254 > ... > x_1 > x_0 = 0`` with equal areas
+    Edges ``x_{L-1} = r > x_{L-2} > ... > x_1 > x_0 = 0`` (``L = LAYERS``) with equal areas
     ``v = x_i (f(x_{i-1}) - f(x_i))``, ``v = r f(r) + int_r^inf f``; layer 0 is the base strip
     ``[0, v/f(r)] x [0, f(r)]`` of which ``[0, r]`` is in the rectangle and the rest the tail.
     """
-    r = ZIGGURAT_R
     v = r * math.exp(-0.5 * r * r) + math.sqrt(math.pi / 2.0) * math.erfc(r / math.sqrt(2.0))
     m = 2.0 ** 52
     ki = np.zeros(LAYERS, dtype=np.uint64)
@@ -80,6 +124,7 @@ def _ziggurat_tables():
 # read-only constants, passed to the kernel as arguments
 _KI, _WI, _FI = _ziggurat_tables()
 _INV_R = 1.0 / ZIGGURAT_R
+_KI10, _WI10, _FI10 = _ziggurat_tables(LANES_LAYERS, LANES_R)
 
 _U11 = np.uint64(11)
 _U3 = np.uint64(3)
@@ -124,10 +169,17 @@ def _slow(state, r, ki, wi, fi):
     Continues numpy's loop: the wedge test, or the tail beyond ``r`` (Marsaglia 1964), and fresh
     draws after a rejection; ``state`` advances in place.
     """
+    return _finish(state, r, ki, wi, fi, _MASK8, _U8, ZIGGURAT_R, _INV_R)
+
+
+@kernel
+def _finish(state, r, ki, wi, fi, mask, shift, edge, inv_edge):
+    """:func:`_slow` for a ziggurat of ``mask + 1`` layers (``shift`` bits of layer index) whose
+    base layer ends at ``edge``."""
     a, b, c, w = state[0], state[1], state[2], state[3]
     while True:
-        idx = np.intp(r & _MASK8)
-        r = r >> _U8
+        idx = np.intp(r & mask)
+        r = r >> shift
         rabs = (r >> _U1) & _MASK52
         x = float(np.int64(rabs)) * wi[idx] * (1.0 - 2.0 * float(np.int64(r & _U1)))
         if rabs < ki[idx]:
@@ -135,12 +187,12 @@ def _slow(state, r, ki, wi, fi):
         if idx == 0:
             while True:
                 u, a, b, c, w = _next(a, b, c, w)
-                xx = -_INV_R * math.log1p(-float(np.int64(u >> _U11)) * _TO_UNIT)
+                xx = -inv_edge * math.log1p(-float(np.int64(u >> _U11)) * _TO_UNIT)
                 u, a, b, c, w = _next(a, b, c, w)
                 yy = -math.log1p(-float(np.int64(u >> _U11)) * _TO_UNIT)
                 if yy + yy > xx * xx:
                     break
-            x = -(ZIGGURAT_R + xx) if (rabs >> _U8) & _U1 else ZIGGURAT_R + xx
+            x = -(edge + xx) if (rabs >> _U8) & _U1 else edge + xx
             break
         u, a, b, c, w = _next(a, b, c, w)
         if (fi[idx - 1] - fi[idx]) * (float(np.int64(u >> _U11)) * _TO_UNIT) + fi[idx] < math.exp(-0.5 * x * x):
@@ -167,16 +219,146 @@ def _fill(state, flat, ki, wi, fi):
     state[0], state[1], state[2], state[3] = a, b, c, w
 
 
-def fill_standard_normal(state: np.ndarray, out: np.ndarray) -> None:
-    """Fill the C-contiguous float64 array ``out`` with standard normals from the SFC64 ``state``.
+# --------------------------------------------------------------------------- the lanes sampler
+#: Independent SFC64 generators advanced together by the ``"lanes"`` sampler.
+LANES = 16
+#: Words of a ``"lanes"`` state: ``a, b, c, w`` of every lane, the tail stream, the position.
+STATE_WORDS = 4 * LANES + 5
+_TAIL = 4 * LANES
+_POS = 4 * LANES + 4
+#: Normals per vector pass (the raw outputs and the rejected positions stay in L1).
+_BLOCK = 1024
+# The sign bit (bit 10) folded into the layer index: 2048 entries, widths negated in the upper half.
+_KIS = np.concatenate([_KI10, _KI10])
+_WIS = np.concatenate([_WI10, -_WI10])
+for _table in (_KIS, _WIS):
+    _table.setflags(write=False)
+_U10 = np.uint64(10)
+_MASK10 = np.uint64(0x3FF)
+_U11S = np.uint64(11)
+_MASK11 = np.uint64(0x7FF)
+_INV_LANES_R = 1.0 / LANES_R
 
-    ``state`` (``uint64[4]``) advances in place, so consecutive fills continue one stream: two
-    fills of ``n`` and ``m`` values give the same numbers as one fill of ``n + m``. The work is
-    a ``nogil`` kernel, so threads fill their own buffers in parallel.
+#: Sampler names, and the length of their states.
+SAMPLERS = {"lanes": STATE_WORDS, "sfc64": 4}
+#: The engine's default sampler (:data:`beamswarm.defaults.SAMPLER`).
+DEFAULT_SAMPLER = SAMPLER
+
+
+@kernel
+def _rounds(state, raw, rounds):
+    """``rounds`` rounds of every lane: ``raw[g * LANES + l]`` is lane ``l``'s output of round ``g``.
+
+    The loop over lanes has no dependence between iterations, so it compiles to vector
+    instructions (the rotation to ``vprolq`` where AVX-512 has it; tests read the assembly).
+    """
+    for g in range(rounds):
+        for l in range(LANES):
+            a = state[l]
+            b = state[LANES + l]
+            c = state[2 * LANES + l]
+            w = state[3 * LANES + l]
+            t = a + b + w
+            raw[g * LANES + l] = t
+            state[l] = b ^ (b >> _U11)
+            state[LANES + l] = c + (c << _U3)
+            state[2 * LANES + l] = ((c << _U24) | (c >> _U40)) + t
+            state[3 * LANES + l] = w + _U1
+
+
+@kernel
+def _transform(raw, out, rejected, m):
+    """``out[q]`` = the ziggurat's rectangle value of ``raw[q]`` for ``q < m``, without a branch;
+    the positions outside the rectangles go to ``rejected[:count]`` (in order); returns ``count``."""
+    count = 0
+    for q in range(m):
+        r = raw[q]
+        idx = r & _MASK11
+        rabs = (r >> _U11S) & _MASK52
+        out[q] = float(np.int64(rabs)) * _WIS[idx]
+        rejected[count] = q
+        count += rabs >= _KIS[idx]
+    return count
+
+
+@kernel
+def _lane_normal(state, lane):
+    """One normal from lane ``lane`` (the head and tail of a fill not aligned to the lanes)."""
+    a = state[lane]
+    b = state[LANES + lane]
+    c = state[2 * LANES + lane]
+    w = state[3 * LANES + lane]
+    t = a + b + w
+    state[lane] = b ^ (b >> _U11)
+    state[LANES + lane] = c + (c << _U3)
+    state[2 * LANES + lane] = ((c << _U24) | (c >> _U40)) + t
+    state[3 * LANES + lane] = w + _U1
+    idx = t & _MASK11
+    rabs = (t >> _U11S) & _MASK52
+    if rabs < _KIS[idx]:
+        return float(np.int64(rabs)) * _WIS[idx]
+    return _lanes_finish(state[_TAIL:_TAIL + 4], t)
+
+
+@kernel
+def _lanes_finish(tail, r):
+    """The rest of a ``"lanes"`` draw outside the rectangles, from the tail stream."""
+    return _finish(tail, r, _KI10, _WI10, _FI10, _MASK10, _U10, LANES_R, _INV_LANES_R)
+
+
+@kernel
+def _fill_lanes(state, flat):
+    """Fill ``flat`` with the next ``flat.size`` normals of the ``"lanes"`` stream ``state``."""
+    n = flat.size
+    p = state[_POS]
+    j = 0
+    while j < n and p % LANES != 0:
+        flat[j] = _lane_normal(state, np.intp(p % LANES))
+        j += 1
+        p += 1
+    if n - j >= LANES:
+        raw = np.empty(_BLOCK, dtype=np.uint64)
+        rejected = np.empty(_BLOCK, dtype=np.intp)
+        tail = state[_TAIL:_TAIL + 4]
+        while n - j >= LANES:
+            m = min(_BLOCK, (n - j) // LANES * LANES)
+            _rounds(state, raw, m // LANES)
+            out = flat[j:j + m]
+            for i in range(_transform(raw, out, rejected, m)):
+                q = rejected[i]
+                out[q] = _lanes_finish(tail, raw[q])
+            j += m
+            p += m
+    while j < n:
+        flat[j] = _lane_normal(state, np.intp(p % LANES))
+        j += 1
+        p += 1
+    state[_POS] = p
+
+
+@kernel
+def fill_normals(state, flat):
+    """Fill the 1-d ``flat`` with standard normals from ``state``, of either sampler (told by
+    its length: 4 words ``"sfc64"``, :data:`STATE_WORDS` ``"lanes"``)."""
+    if state.shape[0] == 4:
+        _fill(state, flat, _KI, _WI, _FI)
+    else:
+        _fill_lanes(state, flat)
+
+
+def fill_standard_normal(state: np.ndarray, out: np.ndarray) -> None:
+    """Fill the C-contiguous float64 array ``out`` with standard normals from ``state``.
+
+    ``state`` is a stream of either sampler (``uint64[4]`` for ``"sfc64"``,
+    ``uint64[STATE_WORDS]`` for ``"lanes"``); it advances in place, so consecutive fills
+    continue one stream: two fills of ``n`` and ``m`` values give the same numbers as one fill
+    of ``n + m``. The work is a ``nogil`` kernel, so threads fill their own buffers in parallel.
     """
     if out.dtype != np.float64 or not out.flags.c_contiguous or not out.flags.writeable:
         raise ValueError("out: expected a writeable C-contiguous float64 array")
-    _fill(state, out.reshape(-1), _KI, _WI, _FI)
+    if state.dtype != np.uint64 or state.ndim != 1 or state.shape[0] not in SAMPLERS.values():
+        raise ValueError(f"state: expected a uint64 stream state of {sorted(SAMPLERS.values())} words")
+    fill_normals(state, out.reshape(-1))
 
 
 # numpy's SeedSequence (pool of four 32-bit words; numpy/random/bit_generator.pyx), in uint64
@@ -224,6 +406,17 @@ def _mix(x, y):
 
 
 @kernel
+def _warmed(words, w0, out, o):
+    """``out[o:o+4]`` = the SFC64 state from ``(a, b, c) = words[w0:w0+3]``, ``w = 1``, after
+    the 12 rounds numpy discards."""
+    out[o] = words[w0]
+    out[o + 1] = words[w0 + 1]
+    out[o + 2] = words[w0 + 2]
+    out[o + 3] = _U1
+    _advance(out[o:o + 4], _WARMUP)
+
+
+@kernel
 def seeded_states(seed_words, keys, out):
     """``out[k]`` = the SFC64 state of ``SFC64(SeedSequence(seed, spawn_key=keys[k]))``.
 
@@ -234,7 +427,14 @@ def seeded_states(seed_words, keys, out):
     expands; then the state is warmed up as :func:`sfc64_state` does. About 0.2 us a stream
     against 40 us for building the SeedSequence in Python, which matters for many small
     replicates.
+
+    With ``out`` of :data:`STATE_WORDS` columns, the ``"lanes"`` states instead:
+    ``generate_state(3 (LANES + 1), uint64)`` gives each lane and then the tail stream three
+    words, each warmed up as above (:func:`lanes_state`).
     """
+    generators = 1 if out.shape[1] == 4 else LANES + 1
+    words = np.empty(3 * generators, dtype=np.uint64)
+    tmp = np.empty(4, dtype=np.uint64)
     ent = np.zeros(_POOL + seed_words.shape[0] + 2 * keys.shape[1], dtype=np.uint64)
     pool = np.zeros(_POOL, dtype=np.uint64)
     for k in range(keys.shape[0]):
@@ -259,14 +459,21 @@ def seeded_states(seed_words, keys, out):
             for i_dst in range(_POOL):
                 v, h = _hashmix(ent[i_src], h, _SS_MULT_A)
                 pool[i_dst] = _mix(pool[i_dst], v)
-        # generate_state(3, uint64): six 32-bit words, paired little-endian
+        # generate_state(3 g, uint64): 6 g 32-bit words, paired little-endian, three per generator
         h = _SS_INIT_B
-        for w in range(3):
+        for w in range(3 * generators):
             lo, h = _hashmix(pool[(2 * w) % _POOL], h, _SS_MULT_B)
             hi, h = _hashmix(pool[(2 * w + 1) % _POOL], h, _SS_MULT_B)
-            out[k, w] = lo | (hi << _U32)
-        out[k, 3] = _U1
-        _advance(out[k], _WARMUP)
+            words[w] = lo | (hi << _U32)
+        if generators == 1:
+            _warmed(words, 0, out[k], 0)
+        else:
+            for lane in range(LANES):
+                _warmed(words, 3 * lane, tmp, 0)
+                for j in range(4):
+                    out[k, j * LANES + lane] = tmp[j]
+            _warmed(words, 3 * LANES, out[k], _TAIL)
+            out[k, _POS] = 0
 
 
 def sfc64_state(seed_seq: np.random.SeedSequence) -> np.ndarray:
@@ -275,4 +482,23 @@ def sfc64_state(seed_seq: np.random.SeedSequence) -> np.ndarray:
     state[:3] = seed_seq.generate_state(3, np.uint64)
     state[3] = 1
     _advance(state, _WARMUP)
+    return state
+
+
+def lanes_state(seed_seq: np.random.SeedSequence) -> np.ndarray:
+    """The ``"lanes"`` state (``uint64[STATE_WORDS]``) of ``seed_seq``, built with numpy's
+    :class:`numpy.random.SFC64` (the reference the compiled seeding is tested against)."""
+    words = seed_seq.generate_state(3 * (LANES + 1), np.uint64)
+    state = np.zeros(STATE_WORDS, dtype=np.uint64)
+    for g in range(LANES + 1):
+        bitgen = np.random.SFC64()
+        st = bitgen.state
+        st["state"]["state"] = np.array([words[3 * g], words[3 * g + 1], words[3 * g + 2], 1], dtype=np.uint64)
+        bitgen.state = st
+        bitgen.random_raw(_WARMUP)
+        abcw = bitgen.state["state"]["state"]
+        if g < LANES:
+            state[[g, LANES + g, 2 * LANES + g, 3 * LANES + g]] = abcw
+        else:
+            state[_TAIL:_TAIL + 4] = abcw
     return state

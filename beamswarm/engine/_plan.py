@@ -28,8 +28,9 @@ class _Plan:
     :class:`beamswarm.engine._kernels.Plan` tuples every kernel takes.
     """
 
-    def __init__(self, model, policy, deviator, n_agents, steps, save_every, coupling, injected):
+    def __init__(self, model, policy, deviator, n_agents, steps, save_every, coupling, injected, sampler="lanes"):
         self.model = model
+        self.sampler = sampler
         self.N = n_agents
         self.steps = steps
         self.dt = dt = model.T / steps

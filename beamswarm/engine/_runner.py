@@ -12,8 +12,13 @@ from . import _kernels as kn
 from ._normal import fill_standard_normal
 from ._rng import CHUNK, common_streams, own_streams
 
-#: Normals per buffer of one batch of replicates (8 MiB).
+#: Normals per buffer of one batch of replicates with given noise (8 MiB).
 _BUFFER = 2 ** 20
+#: Normals per draw buffer of one batch with random streams (512 KiB, in a core's L2 cache:
+#: drawn by the kernel just before the steps that read them).
+_DRAWS = 2 ** 16
+#: Steps per kernel call with random streams (between progress ticks).
+_STEPS_PER_BLOCK_CALL = 64
 
 
 # --------------------------------------------------------------------------- noise sources
@@ -28,8 +33,8 @@ class _RandomStreams:
     @classmethod
     def block(cls, plan, seed, first, count):
         """The streams of the replicates ``first .. first + count - 1`` (global indices), seeded together."""
-        own = own_streams(seed, first, count, plan.nchunks)
-        common = common_streams(seed, first, count) if plan.q0e else [None] * count
+        own = own_streams(seed, first, count, plan.nchunks, plan.sampler)
+        common = common_streams(seed, first, count, plan.sampler) if plan.q0e else [None] * count
         return [cls(own[j], common[j]) for j in range(count)]
 
     def init(self, c, out):
@@ -120,15 +125,35 @@ def _run_batch(plan, streams_of, lo, hi, store, s_lo, tick):
     a, b = lo - s_lo, hi - s_lo
     batch = plan.batch(Rb, store.grid[a:b], store.scalars[a:b], store.status[a:b])
     streams = streams_of(lo, hi)
-    kn.init_block(plan.kernel_model, plan.kernel_plan, plan.init_mean, plan.init_F, initial_draws(plan, streams),
-                  batch)
-    z = np.empty((Rb, kb, N, plan.qo))
-    dW0 = np.zeros((Rb, kb, plan.q0e))
-    for i0 in range(0, steps, kb):
-        i1 = min(steps, i0 + kb)
-        step_draws(plan, streams, i0, i1, z, dW0)
-        kn.run_block(plan.kernel_model, plan.kernel_plan, batch, i0, i1, z, dW0)
-        tick(Rb * (i1 - i0))
+    random = isinstance(streams[0], _RandomStreams)
+    if random:   # the streams of the batch as arrays, drawn from in the kernels
+        own = np.ascontiguousarray(np.stack([s.own for s in streams]))
+        common = (np.stack([s.common_state for s in streams]) if plan.q0e
+                  else np.zeros((Rb, own.shape[2]), dtype=np.uint64))
+        zi = np.empty((Rb, N, plan.rank))
+        kn.draw_initial(own, zi)
+    else:
+        zi = initial_draws(plan, streams)
+    kn.init_block(plan.kernel_model, plan.kernel_plan, plan.init_mean, plan.init_F, zi, batch)
+    if random:
+        # drawn inside the kernel, a cache-sized buffer at a time
+        kb = int(min(steps, max(1, _DRAWS // (Rb * max(1, N * plan.qo)))))
+        z = np.empty((Rb, kb, N, plan.qo))
+        dW0 = np.zeros((Rb, kb, plan.q0e))
+        per_call = kb * max(1, _STEPS_PER_BLOCK_CALL // kb)
+        for i0 in range(0, steps, per_call):
+            i1 = min(steps, i0 + per_call)
+            kn.run_block(plan.kernel_model, plan.kernel_plan, batch, i0, i1, z, dW0, own, common)
+            tick(Rb * (i1 - i0))
+    else:
+        z = np.empty((Rb, kb, N, plan.qo))
+        dW0 = np.zeros((Rb, kb, plan.q0e))
+        none, no_common = np.zeros((0, 1, 4), dtype=np.uint64), np.zeros((0, 4), dtype=np.uint64)
+        for i0 in range(0, steps, kb):
+            i1 = min(steps, i0 + kb)
+            step_draws(plan, streams, i0, i1, z, dW0)
+            kn.run_block(plan.kernel_model, plan.kernel_plan, batch, i0, i1, z, dW0, none, no_common)
+            tick(Rb * (i1 - i0))
     if store.final is not None:
         _final_states(plan, batch.st[:, :n], batch.x, store.final[a:b])
         if store.final_twin is not None:
@@ -151,7 +176,7 @@ def _run_chunked(plan, streams, r_local, store, threads, tick):
         groups=np.array([g * plan.nchunks // G for g in range(G + 1)], dtype=np.int64),
         states=np.ascontiguousarray(streams.own),
         common=streams.common_state if streams.common_state is not None else np.zeros(4, dtype=np.uint64),
-        bufs=np.empty((G, CHUNK * plan.qo)), z0=np.zeros((1, 1, 1, plan.qo)), dW0=np.zeros((1, 1, plan.q0e)))
+        bufs=np.empty((G, kn.PIECE * plan.qo)), z0=np.zeros((1, 1, 1, plan.qo)), dW0=np.zeros((1, 1, plan.q0e)))
     previous = numba.get_num_threads()
     numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
     try:

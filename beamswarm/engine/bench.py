@@ -8,10 +8,17 @@ variant, which needs half the normals), in one process:
     user would write it: ``x`` an ``(N, n)`` array, ``x @ A.T``, ``rng.standard_normal`` every
     step, the same costs and save-time statistics at the same share of the steps (one in
     ``steps // 50``; timed on fewer steps: its rate per step is constant);
-(c) an RNG-only loop drawing the engine's number of normals per step with the engine's own
-    generator (SFC64 states and :func:`beamswarm.engine._normal.fill_standard_normal` into
-    buffers) on as many threads as the engine, and on one thread for reference. The numpy
-    baseline (b) keeps numpy's ``Generator``, as a user would.
+(c) an RNG-only loop drawing the engine's number of normals per step with each of the engine's
+    samplers (:data:`beamswarm.engine._normal.SAMPLERS`: the default ``"lanes"`` and the
+    original ``"sfc64"``, states and :func:`beamswarm.engine._normal.fill_standard_normal` into
+    buffers) on as many threads as the engine, and the default on one thread for reference. The
+    numpy baseline (b) keeps numpy's ``Generator``, as a user would.
+
+Beside the rows: the start-up a person waits for (wall time of fresh processes, best of
+:data:`REPEAT`: ``python -c "import beamswarm"``, ``beamswarm --help``, ``beamswarm solve`` of
+the paper scenario, and the extra cost of a process's first ``simulate`` call over its second),
+and the small-population rates (``N = 2, 10, 100``, many replicates, agent-steps per second)
+beside the large-N rate of the first row.
 
 On interaction graphs (rows with ``network`` not ``complete``: a ring of degree 10 and an
 Erdos-Renyi graph of mean degree 20 at ``N = 10^5`` by default) the engine runs its graph path
@@ -30,6 +37,8 @@ from __future__ import annotations
 import math
 import os
 import resource
+import subprocess
+import sys
 import time
 import tracemalloc
 from concurrent.futures import ThreadPoolExecutor
@@ -41,7 +50,7 @@ import numpy as np
 from ..network import NetworkSpec
 from ..policy import build_policy
 from . import _kernels, _normal
-from ._normal import fill_standard_normal, sfc64_state
+from ._normal import DEFAULT_SAMPLER, SAMPLERS, fill_standard_normal, lanes_state, sfc64_state
 from ._rng import CHUNK
 from .simulate import simulate
 
@@ -55,6 +64,9 @@ DEFAULT_STEPS = 200
 NUMPY_STEPS = 20
 #: Timed runs of every measurement (the fastest counts: the least disturbed by the machine).
 REPEAT = 3
+#: Small populations timed with many replicates, and the agent-steps of each measurement.
+SMALL_AGENTS = (2, 10, 100)
+SMALL_AGENT_STEPS = 2 * 10 ** 7
 
 
 def paper_models():
@@ -115,15 +127,16 @@ def numpy_euler(model, policy, *, n_agents, steps, rng, save_every, weights=None
     return float(np.mean(cost)), float(power[-1])
 
 
-def rng_only(normals_per_step, steps, seed, threads=1):
-    """Seconds to draw ``steps`` times ``normals_per_step`` normals with the engine's sampler.
+def rng_only(normals_per_step, steps, seed, threads=1, sampler=DEFAULT_SAMPLER):
+    """Seconds to draw ``steps`` times ``normals_per_step`` normals with one of the engine's samplers.
 
     ``threads`` threads draw in parallel, each from its own stream into its own buffer, each
     ``normals_per_step / threads`` normals per step (no barrier between steps: an upper bound of
     the rate an engine on as many threads could draw at).
     """
     share = [normals_per_step * (w + 1) // threads - normals_per_step * w // threads for w in range(threads)]
-    states = [sfc64_state(np.random.SeedSequence(seed, spawn_key=(w,))) for w in range(threads)]
+    make = lanes_state if sampler == "lanes" else sfc64_state
+    states = [make(np.random.SeedSequence(seed, spawn_key=(w,))) for w in range(threads)]
     bufs = [np.empty(max(1, min(count, 2 ** 17))) for count in share]
     fill_standard_normal(states[0], bufs[0][:1])  # compiled (or loaded) before the clock starts
 
@@ -145,6 +158,56 @@ def rng_only(normals_per_step, steps, seed, threads=1):
     return time.perf_counter() - t
 
 
+def startup_times(repeat=REPEAT) -> dict:
+    """Wall seconds of fresh processes a person waits for (best of ``repeat``): the import, the
+    CLI's help and the paper scenario's solve (from the repository's ``scenarios/``, if present)."""
+    root = Path(__file__).resolve().parents[2]
+    commands = {"import beamswarm": [sys.executable, "-c", "import beamswarm"],
+                "beamswarm --help": [sys.executable, "-m", "beamswarm", "--help"]}
+    scenario = root / "scenarios" / "paper.toml"
+    if scenario.is_file():
+        commands["beamswarm solve scenarios/paper.toml"] = [sys.executable, "-m", "beamswarm", "solve", str(scenario)]
+    out = {}
+    for name, command in commands.items():
+        best = math.inf
+        for _ in range(repeat):
+            t = time.perf_counter()
+            subprocess.run(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True, cwd=root)
+            best = min(best, time.perf_counter() - t)
+        out[name] = best
+    return out
+
+
+_FIRST_CALL = """
+import sys, time
+import numpy as np
+from beamswarm.engine import simulate
+from beamswarm.engine.bench import paper_models
+from beamswarm.policy import build_policy
+model = paper_models()["paper"]
+policy = build_policy(model, "mfg")
+N, threads = int(sys.argv[1]), int(sys.argv[2])
+times = []
+for _ in range(2):
+    t = time.perf_counter()
+    simulate(model, policy, n_agents=N, replicates=1, steps=20, rng=0, threads=threads)
+    times.append(time.perf_counter() - t)
+print(times[0] - times[1])
+"""
+
+
+def first_call_overhead(n_agents, threads, repeat=REPEAT) -> float:
+    """Seconds a fresh process's first ``simulate`` call (paper model, ``n_agents``, 20 steps)
+    takes beyond its second (loading the compiled kernels), best of ``repeat`` processes; the
+    kernels must be compiled (cached) already."""
+    best = math.inf
+    for _ in range(repeat):
+        done = subprocess.run([sys.executable, "-c", _FIRST_CALL, str(n_agents), str(threads)], capture_output=True,
+                              text=True, check=True)
+        best = min(best, float(done.stdout.split()[-1]))
+    return best
+
+
 @dataclass(frozen=True)
 class BenchResult:
     """Rows of the benchmark (one per model and N) and how it was run."""
@@ -158,6 +221,11 @@ class BenchResult:
     peak_rss_mb: float
     cpu_count: int
     notes: list = field(default_factory=list)
+    #: fresh-process wall seconds (:func:`startup_times`) and first-call overheads by N
+    startup: dict = field(default_factory=dict)
+    first_call: dict = field(default_factory=dict)
+    #: small-population rows: N, replicates, agent-steps/s, cost per agent-step over the large-N one
+    small: list = field(default_factory=list)
 
     def to_pandas(self):
         import pandas as pd
@@ -168,7 +236,8 @@ class BenchResult:
         return {"threads": self.threads, "steps": self.steps, "numpy_steps": self.numpy_steps,
                 "compile_s": self.compile_s, "compile_source": self.compile_source,
                 "peak_rss_mb": self.peak_rss_mb, "cpu_count": self.cpu_count, "rows": self.rows,
-                "notes": self.notes}
+                "notes": self.notes, "startup_s": self.startup, "first_call_s": self.first_call,
+                "small": self.small}
 
     def summary(self) -> str:
         lines = [
@@ -176,23 +245,35 @@ class BenchResult:
             f"{self.cpu_count} CPUs",
             f"numba first call {self.compile_s:.2f} s slower than the second ({self.compile_source}); peak RSS "
             f"{self.peak_rss_mb:.0f} MB (ru_maxrss)",
-            f"{'model':<11} {'network':<15} {'N':>9} {'engine':>10} {'numpy':>10} {'rng-only':>10} {'eng/np':>7} "
-            f"{'eng/rng':>8} {'peak MB':>8}",
-            f"{'':<11} {'':<15} {'':>9} {'steps/s':>10} {'steps/s':>10} {'normals/s':>10} {'':>7} {'normals':>8} "
-            f"{'(traced)':>8}",
+            f"{'model':<11} {'network':<15} {'N':>9} {'engine':>10} {'numpy':>10} {'rng-only':>10} {'rng-only':>10} "
+            f"{'eng/np':>7} {'eng/rng':>8} {'eng/eng':>8} {'peak MB':>8}",
+            f"{'':<11} {'':<15} {'':>9} {'steps/s':>10} {'steps/s':>10} {'lanes':>10} {'sfc64':>10} {'':>7} "
+            f"{'normals':>8} {'sfc64':>8} {'(traced)':>8}",
         ]
         for r in self.rows:
+            vs = r.get("engine_over_engine_sfc64")
             lines.append(
                 f"{r['model']:<11} {r['network']:<15} {r['n_agents']:>9d} {r['engine_agent_steps_per_s']:>10.3g} "
                 f"{r['numpy_agent_steps_per_s']:>10.3g} {r['rng_normals_per_s']:>10.3g} "
-                f"{r['engine_over_numpy']:>7.1f} {r['engine_over_rng']:>8.2f} {r['engine_peak_mb']:>8.1f}"
+                f"{r['rng_sfc64_normals_per_s']:>10.3g} {r['engine_over_numpy']:>7.1f} {r['engine_over_rng']:>8.2f} "
+                f"{'' if vs is None else f'{vs:.2f}':>8} {r['engine_peak_mb']:>8.1f}"
             )
+        if self.small:
+            lines.append("small populations (paper model, many replicates, same threads): "
+                         + "; ".join(f"N={s['n_agents']}: {s['agent_steps_per_s']:.3g} agent-steps/s, "
+                                     f"{s['cost_over_large']:.1f}x the cost per agent-step at N={s['large_n']}"
+                                     for s in self.small))
+        if self.first_call:
+            lines.append("first simulate call of a fresh process, beyond its second: "
+                         + ", ".join(f"N={n}: {s:.3f} s" for n, s in self.first_call.items()))
+        if self.startup:
+            lines.append("fresh-process wall time: " + ", ".join(f"{k} {v:.2f} s" for k, v in self.startup.items()))
         lines.extend(self.notes)
         return "\n".join(lines)
 
 
 def _compile_source():
-    kernels = (_kernels.run_block, _kernels.run_chunked, _kernels.init_chunked, _normal._fill)
+    kernels = (_kernels.run_block, _kernels.run_chunked, _kernels.init_chunked, _normal.fill_normals)
     hits = sum(sum(k.stats.cache_hits.values()) for k in kernels)
     misses = sum(sum(k.stats.cache_misses.values()) for k in kernels)
     if misses:
@@ -202,7 +283,7 @@ def _compile_source():
 
 def run_bench(*, agents=DEFAULT_AGENTS, steps=DEFAULT_STEPS, threads=None, numpy_steps=NUMPY_STEPS,
               models=None, seed=0, progress=None, repeat=REPEAT, networks=None,
-              network_agents=DEFAULT_NETWORK_AGENTS) -> BenchResult:
+              network_agents=DEFAULT_NETWORK_AGENTS, small_agents=SMALL_AGENTS, startup=True) -> BenchResult:
     """Time the engine, the numpy baseline and the RNG-only loop (see the module docstring).
 
     Parameters
@@ -228,6 +309,10 @@ def run_bench(*, agents=DEFAULT_AGENTS, steps=DEFAULT_STEPS, threads=None, numpy
         ``{}`` for none), each at the sizes ``network_agents``.
     network_agents : sequence of int
         Population sizes of the graph rows.
+    small_agents : sequence of int
+        Small populations timed with many replicates (paper model; ``()`` for none).
+    startup : bool
+        Also time fresh processes (:func:`startup_times`, :func:`first_call_overhead`).
     """
     threads = threads or os.cpu_count() or 1
     models = paper_models() if models is None else models
@@ -253,6 +338,13 @@ def run_bench(*, agents=DEFAULT_AGENTS, steps=DEFAULT_STEPS, threads=None, numpy
     compile_s = first - tiny()
     source = _compile_source()
     say(f"numba first call: {compile_s:.2f} s more than the second ({source})")
+    first_call, startup_s = {}, {}
+    if startup:
+        for N in (1000, CHUNK + 2):
+            first_call[N] = first_call_overhead(N, threads, repeat)
+        startup_s = startup_times(repeat)
+        say("first simulate call of a fresh process: " + ", ".join(f"N={n} +{s:.3f} s" for n, s in first_call.items())
+            + "; " + ", ".join(f"{k} {v:.2f} s" for k, v in startup_s.items()))
     rows = []
     cases = [("complete", None, N) for N in agents] + [(label, spec, N) for label, spec in networks.items()
                                                          for N in network_agents]
@@ -266,6 +358,12 @@ def run_bench(*, agents=DEFAULT_AGENTS, steps=DEFAULT_STEPS, threads=None, numpy
                                 save_every=save_every, network=net) for _ in range(repeat)),
                       key=lambda r: r.wall_time)
             eng_rate = res.agent_steps_per_s
+            eng_sfc64 = None
+            if net is None:   # the engine with the original sampler, for the sampler's share
+                eng_sfc64 = min(simulate(model, policy, n_agents=N, replicates=1, steps=steps, rng=seed,
+                                         threads=threads, save_every=save_every, sampler="sfc64").wall_time
+                                for _ in range(repeat))
+                eng_sfc64 = N * steps / eng_sfc64
             eng_normals = res.normals / res.wall_time
             tracemalloc.start()
             simulate(model, policy, n_agents=N, replicates=1, steps=min(steps, 10), rng=seed, threads=threads,
@@ -282,6 +380,7 @@ def run_bench(*, agents=DEFAULT_AGENTS, steps=DEFAULT_STEPS, threads=None, numpy
             per_step = (res.normals - N * _init_normals(model)) // steps
             rng_s = min(rng_only(per_step, steps, seed, threads) for _ in range(repeat))
             rng_rate = per_step * steps / rng_s
+            rng_sfc64 = per_step * steps / min(rng_only(per_step, steps, seed, threads, "sfc64") for _ in range(repeat))
             rng_1 = per_step * steps / (rng_s if threads == 1 else min(rng_only(per_step, steps, seed, 1)
                                                                         for _ in range(repeat)))
             row = {
@@ -291,22 +390,41 @@ def run_bench(*, agents=DEFAULT_AGENTS, steps=DEFAULT_STEPS, threads=None, numpy
                 "engine_s": res.wall_time, "engine_agent_steps_per_s": eng_rate,
                 "engine_normals_per_s": eng_normals, "engine_peak_mb": peak / 2 ** 20,
                 "numpy_agent_steps_per_s": np_rate, "rng_s": rng_s, "rng_normals_per_s": rng_rate,
-                "rng_1thread_normals_per_s": rng_1,
+                "rng_1thread_normals_per_s": rng_1, "rng_sfc64_normals_per_s": rng_sfc64,
+                "sampler": res.sampler, "engine_sfc64_agent_steps_per_s": eng_sfc64,
+                "engine_over_engine_sfc64": None if eng_sfc64 is None else eng_rate / eng_sfc64,
                 "engine_over_numpy": eng_rate / np_rate, "engine_over_rng": eng_normals / rng_rate,
                 "engine_cost": res.cost_mean, "numpy_cost": np_cost,
             }
             rows.append(row)
             say(f"{name} {label} N={N}: engine {eng_rate:.3g} agent-steps/s ({eng_normals:.3g} normals/s), numpy "
                 f"{np_rate:.3g}, rng-only {rng_rate:.3g} normals/s")
+    small = []
+    if small_agents and rows:
+        name = "paper" if "paper" in models else next(iter(models))
+        model, policy = models[name], build_policy(models[name], "mfg")
+        large = next(r for r in rows if r["model"] == name and r["network"] == "complete")
+        for N in small_agents:
+            R = max(1, min(10 ** 5, SMALL_AGENT_STEPS // (N * steps)))
+            wall = min(simulate(model, policy, n_agents=N, replicates=R, steps=steps, rng=seed, threads=threads).wall_time
+                       for _ in range(repeat))
+            rate = N * R * steps / wall
+            small.append({"model": name, "n_agents": N, "replicates": R, "steps": steps, "threads": threads,
+                          "agent_steps_per_s": rate, "ns_per_agent_step": 1e9 / rate, "large_n": large["n_agents"],
+                          "cost_over_large": large["engine_agent_steps_per_s"] / rate})
+            say(f"{name} N={N} x {R} replicates: {rate:.3g} agent-steps/s "
+                f"({large['engine_agent_steps_per_s'] / rate:.1f}x the cost per agent-step at N={large['n_agents']})")
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     notes = [f"engine/numpy: ratio of agent-steps/s; engine/rng: ratio of normals/s, rng-only on the engine's "
-             f"{threads} thread(s) (the engine's own sampler, numba SFC64 + ziggurat; the numpy baseline draws "
-             "with numpy's Generator).",
+             f"{threads} thread(s) (the engine's samplers: lanes, its default, 16 vectorised SFC64 lanes + ziggurat; "
+             "sfc64, the original scalar one; the numpy baseline draws with numpy's Generator); eng/eng sfc64: the "
+             "engine's rate over its rate with the sfc64 sampler.",
              "peak MB (traced): tracemalloc peak of numpy allocations during an engine run.",
              "network: complete is the O(N) leave-one-out path; other rows the graph path, O(N x degree) per step "
              "(the numpy baseline: one scipy.sparse W @ x per step)."]
     return BenchResult(rows=rows, threads=threads, steps=steps, numpy_steps=numpy_steps, compile_s=compile_s,
-                       compile_source=source, peak_rss_mb=rss, cpu_count=os.cpu_count() or 1, notes=notes)
+                       compile_source=source, peak_rss_mb=rss, cpu_count=os.cpu_count() or 1, notes=notes,
+                       startup=startup_s, first_call=first_call, small=small)
 
 
 def _init_normals(model) -> int:

@@ -76,6 +76,9 @@ class SimulationResult:
         Standard normals drawn (0 with injected noise).
     seed : int or None
         The integer seed of the run (``None`` with injected noise).
+    sampler : str or None
+        The normal sampler of the random streams (``"lanes"`` or ``"sfc64"``,
+        :mod:`beamswarm.engine._normal`); None with injected noise.
     wall_time, agent_steps_per_s : float
         Wall-clock seconds of the run, and ``N * R * steps / wall_time``.
     """
@@ -121,6 +124,7 @@ class SimulationResult:
     cost_agents: np.ndarray | None = None
     cost_agents_mean: np.ndarray | None = None
     cost_agents_stderr: np.ndarray | None = None
+    sampler: str | None = None
 
     # ------------------------------------------------------------------ summaries
     @property
@@ -222,7 +226,7 @@ class SimulationResult:
 
 
 _SAME = ("policy", "deviator", "n_agents", "steps", "dt", "T", "save_every", "seed", "coupling", "state_names",
-         "output_map", "network")
+         "output_map", "network", "sampler")
 _PER_REPLICATE = ("cost", "cost_agent0", "mean_T", "mean_paths", "theta_sq_paths", "power_paths", "twin_cost",
                   "twin_cost_agent0", "chaos_T_replicates", "chaos_paths", "limit_paths", "final_states",
                   "final_twin_states", "cost_agents")

@@ -62,7 +62,8 @@ from ..defaults import SIMULATION_STEPS
 from ..errors import SimulationError
 from ..policy import resolve_policy
 from ._plan import _Plan
-from ._rng import resolve_seed
+from ._normal import DEFAULT_SAMPLER
+from ._rng import check_sampler, resolve_seed
 from ..model.timevar import is_time_varying
 from ._graph_runner import GraphRunner, agent_cost_summary
 from ._runner import _check_status, _InjectedStreams, _RandomStreams, _run_chunked, _run_replicates, _Store
@@ -161,7 +162,7 @@ def check_size(model, *, n_agents, replicates, steps, coupling=False, threads=1,
 
 def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threads=1, deviator=None,
              coupling=False, save_every=None, noise=None, replicate_offset=0, progress=False,
-             return_final_states=False, network=None) -> SimulationResult:
+             return_final_states=False, network=None, sampler=DEFAULT_SAMPLER) -> SimulationResult:
     """Monte Carlo of ``n_agents`` agents playing ``policy``, ``replicates`` independent times.
 
     Parameters
@@ -210,6 +211,11 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
         leave-one-out path, bitwise. A graph run also reports every agent's cost
         (``cost_agents_mean``, ``cost_agents_stderr``); ``coupling`` is refused (the twins'
         synchronous coupling is defined for the complete graph only).
+    sampler : {"lanes", "sfc64"}
+        The normal sampler of the random streams (:mod:`beamswarm.engine._normal`): ``"lanes"``
+        (default, vectorised SFC64 lanes) or ``"sfc64"`` (the original scalar sampler, whose raw
+        stream is numpy's SFC64 bit for bit). Both are exact ziggurats; for the same seed they
+        give different numbers.
 
     Returns
     -------
@@ -252,7 +258,8 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
     if net is not None and is_time_varying(model):
         raise SimulationError(f"network: time-varying coefficients are not available on the interaction network "
                               f"'{net.label}' (its kernels read constant matrices); use network=None")
-    plan = _Plan(model, policy, deviator, N, n_steps, every, coupling, injected)
+    sampler = check_sampler(sampler)
+    plan = _Plan(model, policy, deviator, N, n_steps, every, coupling, injected, sampler)
     if net is None:
         new_store = lambda count: _Store(plan, count, return_final_states)  # noqa: E731
         run_replicates, run_chunked = _run_replicates, _run_chunked
@@ -368,6 +375,7 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
         normals=0 if injected else plan.normals(R),
         wall_time=wall,
         agent_steps_per_s=N * R * n_steps / wall if wall > 0 else float("inf"),
+        sampler=None if injected else sampler,
         **graph_fields,
     )
 

@@ -29,6 +29,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from ..defaults import SAMPLER
 from ..errors import BeamswarmError
 from ..policy import POLICIES, resolve_policy
 from ..stats import fit_power_law, stderr, z_quantile
@@ -211,7 +212,7 @@ def model_fingerprint(model) -> str:
 def unit_key(fingerprint: str, plan: SweepPlan, N: int, b: int) -> str:
     """A stable name for the unit ``(N, b)`` of ``plan`` on a model: the same unit, the same key, in
     any run; two sweeps of one model with other settings (seed, steps, ...) never share a key."""
-    settings = repr((plan.policy, plan.seed, plan.steps, plan.batch_size, plan.replicates)).encode()
+    settings = repr((plan.policy, plan.seed, plan.steps, plan.batch_size, plan.replicates, SAMPLER)).encode()
     return f"beamswarm-{fingerprint[:12]}-{hashlib.sha256(settings).hexdigest()[:8]}-N{N}-b{b}"
 
 

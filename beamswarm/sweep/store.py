@@ -41,6 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..defaults import SAMPLER
 from .core import BATCH_KEYS, COLUMNS, ExactColumns, SweepError, SweepPlan, assemble, check_plan_size, model_fingerprint
 from .execute import progress_bar, run_units
 
@@ -250,7 +251,7 @@ def read_manifest(out) -> dict:
 
 def _batch_meta(plan: SweepPlan, fingerprint: str, N: int, b: int) -> dict:
     return {"model_sha256": fingerprint, "policy": plan.policy, "seed": plan.seed, "N": N, "batch": b,
-            "replicates": plan.batch_replicates(b), "steps": plan.steps}
+            "replicates": plan.batch_replicates(b), "steps": plan.steps, "sampler": SAMPLER}
 
 
 def run_sweep(model, *, n_agents, replicates, out, policy=None, steps=None, seed=0, batch_size=None, threads=1,

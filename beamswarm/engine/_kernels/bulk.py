@@ -203,22 +203,26 @@ def make_pass(NO, QO):
     """The bulk pass compiled for ``NO`` own components and ``QO`` own noise columns
     (``NO = 0``: any sizes, read from the arrays).
 
-    Returns ``bulk_pass(model, plan, batch, step, r0, r1, chunk, z, z_step, z_row, update, save)``:
-    one Euler-Maruyama step of chunk ``chunk`` (bulk rows ``plan.chunk_rows[chunk] ..
-    plan.chunk_rows[chunk + 1] - 1``) of every replicate ``r0 <= r < r1`` still running.
-    If ``save``: :func:`_start_pass` (statistics of the states before the step). If ``update``:
+    Returns ``bulk_pass(model, plan, batch, step, r0, r1, chunk, z, z_step, z_row, update, save, k0, k1)``:
+    one Euler-Maruyama step of the rows ``lo + k0 .. lo + k1 - 1`` of chunk ``chunk`` (bulk rows
+    ``lo = plan.chunk_rows[chunk] .. plan.chunk_rows[chunk + 1] - 1``) of every replicate
+    ``r0 <= r < r1`` still running. With ``k0 = 0``, first :func:`_start_pass` (zeroes the
+    chunk's sums and, if ``save``, the statistics of the states before the step). If ``update``:
     ``x <- Phi_step x + c + Do z``, ``y <- Phiy_step y + cy + Do z`` (the twin sees the same
-    noise; the chunk's first row draws ``z[r, z_step, z_row]``), and the moments ``S1, S2``
-    (``T1, T2``) of the new states about the next shifts, and the overflow flag, into
-    ``part[r, chunk]``. ``c, cy`` and the shifts come from ``work[r]``.
+    noise; row ``lo + k0`` draws ``z[r, z_step, z_row]``), and the moments ``S1, S2``
+    (``T1, T2``) of the new states about the next shifts added to ``part[r, chunk]`` in row
+    order, so that a chunk stepped in consecutive pieces (draws made piece by piece, in cache)
+    has the sums of one pass bit for bit; the piece ending the chunk (``k1 = hi - lo``) also
+    sets the overflow flag. ``c, cy`` and the shifts come from ``work[r]``.
     """
     fixed = NO > 0
     # scratch: Phi, Phiy (no^2 each), Do (no qo), c, cy, ref, refy, xn, yn (no each), sums (2 no + 2 no^2)
     SCRATCH = 2 * NO * NO + NO * QO + 6 * NO + 2 * NO + 2 * NO * NO
 
     @kernel
-    def bulk_pass(model, plan, batch, step, r0, r1, chunk, z, z_step, z_row, update, save):
-        _start_pass(model, plan, batch, r0, r1, chunk, save)
+    def bulk_pass(model, plan, batch, step, r0, r1, chunk, z, z_step, z_row, update, save, k0, k1):
+        if k0 == 0:
+            _start_pass(model, plan, batch, r0, r1, chunk, save)
         if not update:
             return
         x, y, work, part, status = batch.x, batch.y, batch.work, batch.part, batch.status
@@ -226,6 +230,7 @@ def make_pass(NO, QO):
         no = NO if fixed else x.shape[2]
         qo = QO if fixed else model.qo
         lo, hi = plan.chunk_rows[chunk], plan.chunk_rows[chunk + 1]
+        last = lo + k1 == hi
         o_c, o_cy, o_ref, o_refy, _oxb, _oth = work_offsets(model.n, no)
         o_s1, o_s2, o_t1, o_t2, _opw, _och, o_flag = part_offsets(no)
         n_sums = 2 * no + 2 * no * no
@@ -252,12 +257,12 @@ def make_pass(NO, QO):
                 s[f_ref + a] = work[r, o_ref + a]
                 s[f_refy + a] = work[r, o_refy + a]
             for j in range(n_sums):
-                s[f_sum + j] = 0.0
+                s[f_sum + j] = part[r, chunk, j]  # zero at the chunk's first piece (_start_pass)
             # views from row 0, so that no index below needs a negative-index check
-            xr = x[r, lo:hi]
-            yr = y[r, lo:hi]  # no rows without coupling
-            zr = z[r, z_step, z_row:z_row + hi - lo]
-            for k in range(hi - lo):
+            xr = x[r, lo + k0:lo + k1]
+            yr = y[r, lo + k0:lo + k1]  # no rows without coupling
+            zr = z[r, z_step, z_row:z_row + k1 - k0]
+            for k in range(k1 - k0):
                 for a in range(no):
                     w = 0.0
                     if qo > 0:
@@ -286,12 +291,15 @@ def make_pass(NO, QO):
                         s[f_sum + o_t1 + a] += ea
                         for b in range(a, no):
                             s[f_sum + o_t2 + a * no + b] += ea * (s[f_yn + b] - s[f_refy + b])
-            for a in range(no):
-                for b in range(a):  # e_a e_b = e_b e_a exactly, so the copy is the sum of the lower products
-                    s[f_sum + o_s2 + a * no + b] = s[f_sum + o_s2 + b * no + a]
-                    s[f_sum + o_t2 + a * no + b] = s[f_sum + o_t2 + b * no + a]
+            if last:
+                for a in range(no):
+                    for b in range(a):  # e_a e_b = e_b e_a exactly, so the copy is the sum of the lower products
+                        s[f_sum + o_s2 + a * no + b] = s[f_sum + o_s2 + b * no + a]
+                        s[f_sum + o_t2 + a * no + b] = s[f_sum + o_t2 + b * no + a]
             for j in range(n_sums):
                 part[r, chunk, j] = s[f_sum + j]
+            if not last:
+                continue
             # |x_a| <= |x_a - ref_a| + |ref_a| <= sqrt(S2_aa) + |ref_a|: the moments clear the
             # usual chunk without looking at its agents (the factor 1/2 covers rounding; NaN or an
             # infinite sum fails the test); otherwise every state is looked at, so the verdict is exact
@@ -310,18 +318,18 @@ _pass_2_0, _pass_2_1, _pass_2_2, _pass_1_0, _pass_1_1 = (make_pass(no, qo) for n
 
 
 @kernel
-def bulk_pass(model, plan, batch, step, r0, r1, chunk, z, z_step, z_row, update, save):
+def bulk_pass(model, plan, batch, step, r0, r1, chunk, z, z_step, z_row, update, save, k0, k1):
     """:func:`make_pass`'s pass for the model's sizes (the specialised one if there is one)."""
     no, qo = batch.x.shape[2], model.qo
     if no == 2 and qo == 0:
-        _pass_2_0(model, plan, batch, step, r0, r1, chunk, z, z_step, z_row, update, save)
+        _pass_2_0(model, plan, batch, step, r0, r1, chunk, z, z_step, z_row, update, save, k0, k1)
     elif no == 2 and qo == 1:
-        _pass_2_1(model, plan, batch, step, r0, r1, chunk, z, z_step, z_row, update, save)
+        _pass_2_1(model, plan, batch, step, r0, r1, chunk, z, z_step, z_row, update, save, k0, k1)
     elif no == 2 and qo == 2:
-        _pass_2_2(model, plan, batch, step, r0, r1, chunk, z, z_step, z_row, update, save)
+        _pass_2_2(model, plan, batch, step, r0, r1, chunk, z, z_step, z_row, update, save, k0, k1)
     elif no == 1 and qo == 0:
-        _pass_1_0(model, plan, batch, step, r0, r1, chunk, z, z_step, z_row, update, save)
+        _pass_1_0(model, plan, batch, step, r0, r1, chunk, z, z_step, z_row, update, save, k0, k1)
     elif no == 1 and qo == 1:
-        _pass_1_1(model, plan, batch, step, r0, r1, chunk, z, z_step, z_row, update, save)
+        _pass_1_1(model, plan, batch, step, r0, r1, chunk, z, z_step, z_row, update, save, k0, k1)
     else:
-        pass_generic(model, plan, batch, step, r0, r1, chunk, z, z_step, z_row, update, save)
+        pass_generic(model, plan, batch, step, r0, r1, chunk, z, z_step, z_row, update, save, k0, k1)

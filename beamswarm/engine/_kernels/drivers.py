@@ -4,7 +4,9 @@
 runs batches on a thread pool). :func:`run_chunked` steps one replicate whose agents span
 several chunks: every step runs the replicate-level first half, then each agent chunk's
 own-noise draws (from the chunk's SFC64 stream) and its pass, the chunks spread over threads
-by a numba ``prange`` over groups of consecutive chunks, then the second half. The step loop is
+by a numba ``prange`` over groups of consecutive chunks, then the second half. A chunk's draws
+are made :data:`PIECE` agents at a time, each piece stepped at once while its normals are in
+the core's L1 cache (fused draws; the numbers are those of one fill and one pass). The step loop is
 compiled, so a step costs one parallel launch (a few microseconds with OpenMP) instead of
 several Python calls per chunk. Each chunk writes its sums to its own row of ``part`` and the
 second half combines them in chunk order: the numbers depend neither on the thread count nor
@@ -17,10 +19,13 @@ import numpy as np
 from numba import prange
 
 from .._jit import kernel
-from .._normal import _FI, _KI, _WI, _fill
+from .._normal import fill_normals
 from .._rng import CHUNK
 from .bulk import bulk_pass, init_rows
 from .replicate import begin_step, end_step, init_replicate, terminal, theta_shared
+
+#: Agents per piece of a chunk's step in :func:`run_chunked` (8 KiB of draws for two noise columns).
+PIECE = 512
 
 
 @kernel
@@ -42,30 +47,78 @@ def init_block(model, plan, init_mean, init_F, zi, batch):
 
 
 @kernel
-def run_block(model, plan, batch, i0, i1, z, dW0):
+def draw_initial(own, zi):
+    """The initial-state draws ``zi[r]`` (``(N, rank)``) of a batch of replicates, chunk ``c``'s
+    agents from its stream ``own[r, c]`` (the first thing each stream gives)."""
+    n_agents, rank = zi.shape[1], zi.shape[2]
+    zf = zi.reshape(-1)
+    for r in range(zi.shape[0]):
+        for c in range(own.shape[1]):
+            lo = c * CHUNK
+            hi = min(n_agents, lo + CHUNK)
+            o = (r * n_agents + lo) * rank
+            fill_normals(own[r, c], zf[o:o + (hi - lo) * rank])
+
+
+@kernel
+def draw_steps(own, common, z, dW0, k):
+    """The draws of ``k`` steps of a batch of replicates: ``z[r, :k]`` from the chunk streams
+    ``own[r]`` (each chunk's agents, step by step; one fill when there is one chunk) and
+    ``dW0[r, :k]`` from ``common[r]`` (if the model has common noise)."""
+    kb, n_agents, qo, q0 = z.shape[1], z.shape[2], z.shape[3], dW0.shape[2]
+    chunks = own.shape[1]
+    zf = z.reshape(-1)
+    wf = dW0.reshape(-1)
+    for r in range(z.shape[0]):
+        if chunks == 1:
+            o = r * kb * n_agents * qo
+            fill_normals(own[r, 0], zf[o:o + k * n_agents * qo])
+        else:
+            for s in range(k):
+                for c in range(chunks):
+                    lo = c * CHUNK
+                    hi = min(n_agents, lo + CHUNK)
+                    o = ((r * kb + s) * n_agents + lo) * qo
+                    fill_normals(own[r, c], zf[o:o + (hi - lo) * qo])
+        if q0 > 0:
+            fill_normals(common[r], wf[r * kb * q0:(r * kb + k) * q0])
+
+
+@kernel
+def run_block(model, plan, batch, i0, i1, z, dW0, own, common):
     """Steps ``i0 .. i1-1`` of a batch of replicates, in lockstep (and the terminal step if
     ``i1 == plan.n_steps``).
 
     Every step runs the replicate-level first half, the pass over the bulk chunk by chunk
     (each chunk's sums in its own row of ``part``) and the second half. ``z[r, i - i0]`` holds
     the own-noise draws of the N agents at step ``i`` (agent 0 first), ``dW0[r, i - i0]`` the
-    common-noise draw. ``status[r]`` is set to the index of the first state that overflowed
-    (and the replicate stops), -1 otherwise.
+    common-noise draw; with random streams (``own`` of one row per replicate, else empty) they
+    are drawn here, ``z.shape[1]`` steps at a time into the (cache-sized) buffers, just before
+    those steps. ``status[r]`` is set to the index of the first state that overflowed (and the
+    replicate stops), -1 otherwise.
     """
     R = batch.st.shape[0]
     chunk_rows = plan.chunk_rows
     chunks = chunk_rows.shape[0] - 1
+    random = own.shape[0] > 0
+    kb = z.shape[1]
     for step in range(i0, i1):
         draw = step - i0
+        if random:
+            draw = draw % kb
+            if draw == 0:
+                draw_steps(own, common, z, dW0, min(kb, i1 - step))
         begin_step(model, plan, batch, step, dW0, draw, 0, R)
         save = plan.save_slot[step] >= 0
         for c in range(chunks):
-            bulk_pass(model, plan, batch, step, 0, R, c, z, draw, chunk_rows[c] + 1, True, save)
+            rows = chunk_rows[c + 1] - chunk_rows[c]
+            bulk_pass(model, plan, batch, step, 0, R, c, z, draw, chunk_rows[c] + 1, True, save, 0, rows)
         end_step(model, plan, batch, step, z, dW0, draw, 0, R)
     if i1 == plan.n_steps:
         theta_shared(model, batch, 0, R)
         for c in range(chunks):
-            bulk_pass(model, plan, batch, 0, 0, R, c, z, 0, chunk_rows[c] + 1, False, True)
+            rows = chunk_rows[c + 1] - chunk_rows[c]
+            bulk_pass(model, plan, batch, 0, 0, R, c, z, 0, chunk_rows[c] + 1, False, True, 0, rows)
         terminal(model, plan, batch)
 
 
@@ -91,7 +144,7 @@ def init_chunked(model, plan, init_mean, init_F, streams, bufs, zi0, batch):
             hi = min(n_agents, lo + CHUNK)
             cnt = (hi - lo) * rank
             zi = buf[:cnt].reshape((hi - lo, rank))
-            _fill(states[c], buf[:cnt], _KI, _WI, _FI)
+            fill_normals(states[c], buf[:cnt])
             skip = 0
             if c == 0:
                 skip = 1
@@ -104,26 +157,35 @@ def init_chunked(model, plan, init_mean, init_F, streams, bufs, zi0, batch):
 
 @kernel(parallel=True)
 def _chunk_passes(model, plan, batch, streams, step, update, save):
-    """Every chunk's draws (if ``update``) and pass, the groups in parallel."""
+    """Every chunk's pass, the groups in parallel; with ``update``, piece by piece, each piece's
+    :data:`PIECE` agents drawn just before it is stepped (agent 0, the first of chunk 0, is not a
+    bulk row: its draws go to ``z0``)."""
     groups, states, bufs, z0 = streams.groups, streams.states, streams.bufs, streams.z0
+    chunk_rows = plan.chunk_rows
     n_agents = int(plan.n_agents)
     qo = model.qo
     G = groups.shape[0] - 1
     for g in prange(G):
         buf = bufs[g]
-        z = buf.reshape((1, 1, CHUNK, qo))
+        z = buf.reshape((1, 1, PIECE, qo))
         for c in range(groups[g], groups[g + 1]):
+            rows = chunk_rows[c + 1] - chunk_rows[c]
+            if not update:
+                bulk_pass(model, plan, batch, step, 0, 1, c, z, 0, 0, False, save, 0, rows)
+                continue
             lo = c * CHUNK
             hi = min(n_agents, lo + CHUNK)
-            skip = 0
-            if update:
-                _fill(states[c], buf[:(hi - lo) * qo], _KI, _WI, _FI)
-            if c == 0:
-                skip = 1
-                if update:
+            first = 1 if c == 0 else 0  # bulk row of agent a: a - lo - first
+            for a0 in range(lo, hi, PIECE):
+                a1 = min(hi, a0 + PIECE)
+                fill_normals(states[c], buf[:(a1 - a0) * qo])
+                skip = 0
+                if a0 == 0:
+                    skip = 1
                     for l in range(qo):
                         z0[0, 0, 0, l] = buf[l]
-            bulk_pass(model, plan, batch, step, 0, 1, c, z, 0, skip, update, save)
+                bulk_pass(model, plan, batch, step, 0, 1, c, z, 0, skip, True, save, a0 - lo - first + skip,
+                          a1 - lo - first)
 
 
 @kernel
@@ -133,7 +195,7 @@ def run_chunked(model, plan, batch, i0, i1, streams):
     status = batch.status
     for step in range(i0, i1):
         if model.q0 > 0:
-            _fill(streams.common, streams.dW0[0, 0], _KI, _WI, _FI)
+            fill_normals(streams.common, streams.dW0[0, 0])
         begin_step(model, plan, batch, step, streams.dW0, 0, 0, 1)
         _chunk_passes(model, plan, batch, streams, step, True, plan.save_slot[step] >= 0)
         end_step(model, plan, batch, step, streams.z0, streams.dW0, 0, 0, 1)

@@ -40,7 +40,7 @@ import numpy as np
 from numba import prange
 
 from .._jit import kernel
-from .._normal import _FI, _KI, _WI, _fill
+from .._normal import fill_normals
 from .._rng import CHUNK
 from .bulk import _stack_buffer
 from .layout import (MAT_A, MAT_B, MAT_C, MAT_D0, MAT_DO, MAT_GAMMA, MAT_Q, MAT_Q_T, MAT_QBAR, MAT_QBAR_T, MAT_R,
@@ -386,7 +386,7 @@ def _graph_chunk_passes(model, plan, graph, gb, streams, step, terminal, save):
             lo = c * CHUNK
             hi = min(n_agents, lo + CHUNK)
             if not terminal:
-                _fill(states[c], buf[:(hi - lo) * qo], _KI, _WI, _FI)
+                fill_normals(states[c], buf[:(hi - lo) * qo])
             graph_pass(model, plan, graph, gb, step, 0, 1, c, z, 0, 0, terminal, save)
 
 
@@ -398,7 +398,7 @@ def graph_run_chunked(model, plan, graph, gb, i0, i1, streams):
     status = gb.status
     for step in range(i0, i1):
         if model.q0 > 0:
-            _fill(streams.common, streams.dW0[0, 0], _KI, _WI, _FI)
+            fill_normals(streams.common, streams.dW0[0, 0])
         graph_begin(model, gb, streams.dW0, 0, 0, 1)
         _graph_chunk_passes(model, plan, graph, gb, streams, step, False, plan.save_slot[step] >= 0)
         graph_end(model, plan, gb, step, False, 0, 1)

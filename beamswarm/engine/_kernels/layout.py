@@ -143,6 +143,6 @@ class ChunkStreams(NamedTuple):
     groups: np.ndarray  #: int64 (G + 1,) group ``g`` (one thread) is chunks ``groups[g] .. groups[g+1]-1``
     states: np.ndarray  #: uint64 (chunks, 4) each chunk's SFC64 state
     common: np.ndarray  #: uint64 (4,) the common noise's state (drawn from only if ``Model.q0 > 0``)
-    bufs: np.ndarray  #: (G, CHUNK qo) group ``g``'s draws of one chunk
+    bufs: np.ndarray  #: (G, PIECE qo) group ``g``'s draws of one piece of a chunk (graph path: (G, CHUNK qo))
     z0: np.ndarray  #: (1, 1, 1, qo) agent 0's own draws of the step
     dW0: np.ndarray  #: (1, 1, q0) the common draws of the step
