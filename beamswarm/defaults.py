@@ -11,7 +11,12 @@ One rule for every entry point (library, CLI, sweeps):
    exact theory is evaluated at the run's own ``dt``, so the comparison is unbiased whatever
    the choice).
 
-``beamswarm bench`` is a benchmark, not a computation, and times a fixed 200-step run.
+``beamswarm bench`` is a benchmark, not a computation, and times a fixed
+:data:`BENCH_STEPS`-step run.
+
+The names the command line offers as choices (:data:`POLICIES`, :data:`SOLVER_METHODS`) and
+the benchmark's defaults live here too: this module imports nothing, so building the parser
+(and ``beamswarm --help``) needs neither numpy nor the library.
 """
 
 from __future__ import annotations
@@ -20,6 +25,15 @@ from __future__ import annotations
 SOLVER_STEPS = 2000
 #: Euler-Maruyama steps of a Monte Carlo run.
 SIMULATION_STEPS = 1000
+
+#: The mean field policies by name (:func:`beamswarm.policy.build_policy`).
+POLICIES = ("mfg", "mfg-feedback", "mfc", "mfc-feedback")
+#: The mean field solvers' methods, in the order of their registry
+#: :data:`beamswarm.meanfield.SOLVERS`.
+SOLVER_METHODS = ("decoupling", "fixed-point", "newton", "direct")
+#: Population sizes and Euler steps of ``beamswarm bench`` (:func:`beamswarm.engine.bench.run_bench`).
+BENCH_AGENTS = (100_000, 1_000_000)
+BENCH_STEPS = 200
 
 
 def solver_steps(steps=None, scenario=None) -> int:
@@ -39,4 +53,5 @@ def _pick(given, from_scenario, default) -> int:
     return default
 
 
-__all__ = ["SOLVER_STEPS", "SIMULATION_STEPS", "solver_steps", "simulation_steps"]
+__all__ = ["SOLVER_STEPS", "SIMULATION_STEPS", "solver_steps", "simulation_steps", "POLICIES", "SOLVER_METHODS",
+           "BENCH_AGENTS", "BENCH_STEPS"]

@@ -27,11 +27,10 @@ from typing import Callable
 
 import numpy as np
 
+from .defaults import POLICIES
 from .errors import ModelError
 from .meanfield.decoupling import decoupling_solution
 from .model.timevar import is_time_varying
-
-POLICIES = ("mfg", "mfg-feedback", "mfc", "mfc-feedback")
 
 
 @dataclass(frozen=True)

@@ -5,8 +5,6 @@ from __future__ import annotations
 import json
 import math
 
-import numpy as np
-
 from ..errors import BeamswarmError
 
 
@@ -65,6 +63,8 @@ def network_spec(text: str):
 
 def to_jsonable(obj):
     """numpy scalars/arrays to plain Python; non-finite floats to None."""
+    import numpy as np
+
     if isinstance(obj, dict):
         return {str(k): to_jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):

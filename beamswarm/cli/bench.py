@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from ..defaults import BENCH_AGENTS, BENCH_STEPS
 from ._common import dump_json, positive_int
 
 
@@ -19,17 +20,15 @@ def _agents(text: str) -> tuple:
 
 
 def register(sub):
-    from ..engine.bench import DEFAULT_AGENTS, DEFAULT_STEPS
-
     p = sub.add_parser(
         "bench", help="benchmark the Monte Carlo engine",
         description="Time the engine, a plain vectorized numpy Euler-Maruyama and an RNG-only loop on the paper "
                     "scenario (and its shared-LoS variant) at several population sizes, on the complete graph "
                     "and on two interaction graphs (ring of degree 10, Erdos-Renyi of mean degree 20).",
     )
-    p.add_argument("--agents", type=_agents, default=DEFAULT_AGENTS,
-                   help="comma-separated population sizes (default: %s)" % ",".join(map(str, DEFAULT_AGENTS)))
-    p.add_argument("--steps", type=positive_int, default=DEFAULT_STEPS, help=f"Euler steps (default: {DEFAULT_STEPS})")
+    p.add_argument("--agents", type=_agents, default=BENCH_AGENTS,
+                   help="comma-separated population sizes (default: %s)" % ",".join(map(str, BENCH_AGENTS)))
+    p.add_argument("--steps", type=positive_int, default=BENCH_STEPS, help=f"Euler steps (default: {BENCH_STEPS})")
     p.add_argument("--threads", type=positive_int, default=None, help="engine threads (default: all CPUs)")
     p.add_argument("--no-networks", action="store_true",
                    help="skip the interaction-graph rows (ring of degree 10, Erdos-Renyi of mean degree 20)")

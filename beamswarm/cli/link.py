@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 
 from ..errors import SimulationError
-from ..policy import POLICIES
+from ..defaults import POLICIES
 from ._common import dump_json, figure_path, int_at_least, load, non_negative_int, positive_int, save_figure
 
 

@@ -2,8 +2,7 @@
 
 from __future__ import annotations
 
-from ..defaults import SOLVER_STEPS, solver_steps
-from ..meanfield import METHODS, price_of_anarchy
+from ..defaults import SOLVER_METHODS, SOLVER_STEPS, solver_steps
 from ._common import dump_json, figure_path, load, positive_int, save_figure
 
 
@@ -12,7 +11,7 @@ def register(sub):
                        description="Solve the MFG (Nash) and MFC (social optimum) of a scenario and report "
                                    "J_MFG, J_MFC and PoA = J_MFG / J_MFC.")
     p.add_argument("scenario", help="scenario TOML file, e.g. scenarios/paper.toml")
-    p.add_argument("--method", choices=METHODS, default="decoupling", help="solution method (default: decoupling)")
+    p.add_argument("--method", choices=SOLVER_METHODS, default="decoupling", help="solution method (default: decoupling)")
     p.add_argument("--steps", type=positive_int, default=None,
                    help=f"time grid intervals K (default: the scenario's [solver] steps, else {SOLVER_STEPS})")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -29,6 +28,8 @@ def _summary(sol):
 
 
 def run(args) -> int:
+    from ..meanfield import price_of_anarchy
+
     scenario = load(args.scenario)
     model = scenario.model
     steps = solver_steps(args.steps, scenario)

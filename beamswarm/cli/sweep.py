@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from ..policy import POLICIES
+from ..defaults import POLICIES
 from ._common import load, non_negative_int, positive_int
 
 SUMMARY_COLUMNS = ["N", "cost_mean", "cost_stderr", "cost_exact_discrete", "gap_mean", "gap_stderr", "gap_exact",
