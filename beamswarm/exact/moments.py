@@ -41,7 +41,6 @@ from ..errors import ModelError, SolverError
 from ..policy import AffinePolicy, resolve_policy
 from ..tables import LongTable, output_names
 from ._coupled import Coupled
-from . import _kernels as _k
 from ._gains import evaluator
 from ..model.timevar import breakpoints, frozen, is_time_varying
 
@@ -229,6 +228,8 @@ def moment_scales(model, *, noise: float, weight: float):
 
 
 def _continuous(model, cp: Coupled, pop, dev, times) -> ExactCost:
+    from . import _kernels as _k  # numba
+
     n, T = model.n, model.T
     n2 = 2 * n
     gp = evaluator(pop, T)
@@ -298,6 +299,8 @@ def _continuous(model, cp: Coupled, pop, dev, times) -> ExactCost:
 
 # ------------------------------------------------------------------ Euler-Maruyama
 def _euler(model, cp: Coupled, pop, dev, steps: int) -> ExactCost:
+    from . import _kernels as _k  # numba
+
     n, T = model.n, model.T
     n2 = 2 * n
     # the moments on the whole grid, the gains twice and the outputs assembled from them

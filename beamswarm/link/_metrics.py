@@ -32,7 +32,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import integrate, stats
+from scipy import integrate, special
 
 from ..errors import ModelError
 from ..exact import gaussian_attenuation
@@ -129,7 +129,7 @@ def outage_threshold(divergence, tau) -> float:
 def _normal_tail(m, s2, c) -> QuadraticFormTail:
     """``P(theta^2 > c)`` for scalar ``theta ~ N(m, s2)``, ``s2 > 0``, ``c > 0``."""
     s, r = math.sqrt(s2), math.sqrt(c)
-    prob = float(stats.norm.sf((r - m) / s) + stats.norm.cdf((-r - m) / s))
+    prob = float(special.ndtr(-((r - m) / s)) + special.ndtr((-r - m) / s))
     return QuadraticFormTail(probability=prob, abserr=NORMAL_RTOL * prob, threshold=float(c),
                              eigenvalues=np.array([s2]), noncentrality=np.array([m * m / s2]), offset=0.0,
                              method="normal", neval=0, message="closed form")

@@ -29,7 +29,7 @@ import time as _time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import stats
+from scipy import special
 
 from ..errors import ModelError, SolverError
 from ..exact import exact_cost
@@ -326,7 +326,7 @@ class LinkReport:
     @property
     def z_crit(self) -> float:
         """``Phi^{-1}(1 - alpha / (2 m))``, ``m`` the tested checks."""
-        return float(stats.norm.ppf(1.0 - self.alpha / (2 * max(1, self.tested))))
+        return float(special.ndtri(1.0 - self.alpha / (2 * max(1, self.tested))))
 
     @property
     def consistent(self) -> bool:

@@ -12,12 +12,11 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-import pandas as pd
-from scipy import stats
+from scipy import special
 
-from ..engine import simulate
 from ..errors import SimulationError
 from ..exact import exact_cost
 from ..exact import exploitability as exact_exploitability
@@ -26,6 +25,9 @@ from ._estimate import Estimate, PathEstimate, mean_estimate, z_score
 from ._metrics import outage_threshold
 from ._montecarlo import (LINK_QUANTITIES, exact_link_paths, exact_link_values, monte_carlo_link_paths,
                           monte_carlo_link_values)
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 #: The quantities of a study: the cost, then the link quantities.
 STUDY_QUANTITIES = ("cost",) + LINK_QUANTITIES
@@ -159,7 +161,7 @@ class LinkStudy:
         df = self.table()
         ok = np.isfinite(df["z"]) & df["tested"]
         z = df.loc[ok, "z"]
-        z_crit = float(stats.norm.ppf(1.0 - alpha / (2 * max(1, len(z)))))
+        z_crit = float(special.ndtri(1.0 - alpha / (2 * max(1, len(z)))))
         max_z = float(np.max(np.abs(z))) if len(z) else float("nan")
         untested = int(np.sum(df["quantity"].isin(STUDY_QUANTITIES) & ~ok))
         return JointCheck(alpha=alpha, tested=int(len(z)), untested=untested, max_abs_z=max_z, z_crit=z_crit,
@@ -195,6 +197,8 @@ class LinkStudy:
         (Euler, ``K``), ``z``, ``exact_continuous``, ``tested`` (:meth:`clt_credible`), then the
         study's ``n_agents``, ``replicates``, ``steps``, ``seed`` and ``tau``. The exploitability
         rows carry their exact continuous-time value only."""
+        import pandas as pd
+
         rows = []
 
         def row(label, quantity, e: Estimate, exact, continuous, tested):
@@ -251,6 +255,8 @@ def link_study(model, policies=POLICIES, *, n_agents, replicates, steps, seed, t
     unknown = [p for p in policies if p not in POLICIES]
     if unknown:
         raise ValueError(f"policies: unknown {unknown}; expected some of {', '.join(POLICIES)}")
+    from ..engine import simulate
+
     t0 = time.perf_counter()
     runs, exact, exact_c, mc, exv, exc, eN, einf = {}, {}, {}, {}, {}, {}, {}, {}
     abserr = 0.0

@@ -27,7 +27,6 @@ import scipy.sparse.linalg as spla
 
 from ..errors import SolverError
 from . import _equations as eq
-from . import _kernels
 from ..model.timevar import point
 
 #: Status codes of the iterative methods (see :mod:`beamswarm.meanfield.solve`).
@@ -141,6 +140,8 @@ def solve_direct(model, concept, h, phi, coefficients=None):
 # ---------------------------------------------------------------- fixed point
 def _sweeps(model, concept, h, phi):
     """Precomputed forward (eta given chi) and backward (chi given eta) CN sweeps."""
+    from . import _kernels  # numba, for the fixed point only
+
     n = model.n
     a, b, M = coefficient_stacks(model, concept, phi)
     G = model.G
