@@ -21,15 +21,11 @@ Statistical assertions for test suites are in :mod:`beamswarm.testing` (with a p
 :mod:`beamswarm.pytest_plugin`).
 """
 
+import importlib
+import sys
+import types
+
 from .errors import BeamswarmError, ModelError, ScenarioError, SimulationError, SolverError
-from .meanfield import METHODS, MeanFieldSolution, PriceOfAnarchy, price_of_anarchy, solve
-from .meanfield.policy_cost import limit_cost
-from .model import LQModel, Scenario, load_scenario, optical_beam_model
-from .policy import POLICIES, AffinePolicy, build_policy
-from .engine import SimulationResult, concat_results, simulate
-from .exact import best_response, exact_cost, exploitability, social_optimum
-from .compare import Comparison, compare
-from .sweep import SweepResult, load_sweep, open_sweep, run_sweep, sweep
 
 __version__ = "0.1.0"
 
@@ -43,3 +39,48 @@ __all__ = [
     "sweep", "SweepResult", "run_sweep", "open_sweep", "load_sweep",
     "BeamswarmError", "ModelError", "ScenarioError", "SimulationError", "SolverError",
 ]
+
+#: Where each public name lives. Imported on first use (PEP 562), so that ``import beamswarm``
+#: and the command line load numpy, scipy and numba only when a computation needs them.
+_EXPORTS = {
+    ".model": ("LQModel", "Scenario", "load_scenario", "optical_beam_model"),
+    ".meanfield": ("solve", "price_of_anarchy", "METHODS", "MeanFieldSolution", "PriceOfAnarchy", "limit_cost"),
+    ".policy": ("AffinePolicy", "build_policy", "POLICIES"),
+    ".engine": ("simulate", "SimulationResult", "concat_results"),
+    ".exact": ("exact_cost", "best_response", "exploitability", "social_optimum"),
+    ".compare": ("compare", "Comparison"),
+    ".sweep": ("sweep", "SweepResult", "run_sweep", "open_sweep", "load_sweep"),
+}
+_ORIGIN = {name: module for module, names in _EXPORTS.items() for name in names}
+#: Submodules reachable as attributes (``beamswarm.meanfield``) without an import of their own.
+_SUBMODULES = ("budget", "cli", "compare", "defaults", "engine", "errors", "exact", "link", "meanfield", "model",
+               "network", "plotting", "policy", "stats", "sweep", "tables", "testing")
+
+
+def __getattr__(name):
+    if name in _ORIGIN:
+        value = getattr(importlib.import_module(_ORIGIN[name], __name__), name)
+    elif name in _SUBMODULES:
+        value = importlib.import_module(f".{name}", __name__)
+    else:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__) | set(_SUBMODULES))
+
+
+class _Package(types.ModuleType):
+    """The package's module type. Python binds a submodule onto its package when it is first
+    imported; ``compare`` and ``sweep`` are public functions named like their modules, and keep
+    their names (``beamswarm.compare`` is the function, as it always was)."""
+
+    def __setattr__(self, name, value):
+        if name in _ORIGIN and isinstance(value, types.ModuleType):
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package

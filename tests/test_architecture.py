@@ -5,7 +5,8 @@ Checked on the source itself: every ``import`` statement of every module of the 
 wherever it stands (module level or inside a function), is resolved to the beamswarm module
 it names; the graph of those edges must be acyclic. An import of a package counts as an edge
 to the package's ``__init__``; a module's import of its own parent packages (implicit in
-Python) is not an edge.
+Python) is not an edge. A package that exports names lazily (PEP 562) lists their modules in
+a table ``_EXPORTS = {".module": (names...)}``; each entry counts as an import of that module.
 """
 
 import ast
@@ -46,6 +47,19 @@ def _resolve(module: str, is_package: bool, node) -> list:
     return [m for m in out if m in MODULES]
 
 
+def _lazy_exports(module: str, tree) -> list:
+    """The beamswarm modules of a package's lazy export table ``_EXPORTS`` (relative names)."""
+    out = []
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and any(isinstance(t, ast.Name) and t.id == "_EXPORTS" for t in node.targets):
+            for key in node.value.keys:
+                relative = key.value
+                level = len(relative) - len(relative.lstrip("."))
+                base = module.split(".")[:len(module.split(".")) - (level - 1)]
+                out.append(".".join(base + [relative[level:]]))
+    return [m for m in out if m in MODULES]
+
+
 def _edges():
     edges = {}
     for name, path in MODULES.items():
@@ -55,6 +69,8 @@ def _edges():
         for node in ast.walk(tree):
             if isinstance(node, (ast.Import, ast.ImportFrom)):
                 targets.update(_resolve(name, is_package, node))
+        if is_package:
+            targets.update(_lazy_exports(name, tree))
         ancestors = {".".join(name.split(".")[:k]) for k in range(1, name.count(".") + 1)}
         edges[name] = sorted(t for t in targets if t != name and t not in ancestors)
     return edges
@@ -68,6 +84,8 @@ def test_the_parser_sees_the_imports():
     assert "beamswarm.policy" in EDGES["beamswarm.compare"]           # module level
     assert "beamswarm.plotting" in EDGES["beamswarm.compare"]         # inside Comparison.plot
     assert "beamswarm.engine" in EDGES["beamswarm.sweep.core"]        # inside run_batch
+    assert "beamswarm.compare" in EDGES["beamswarm"]                  # a lazy export (_EXPORTS)
+    assert "beamswarm.engine.simulate" in EDGES["beamswarm.engine"]
 
 
 def test_no_import_cycles():

@@ -12,8 +12,42 @@ reproducibility).
 >>> ring.cost_agents_mean, ring.cost_agents_stderr  # doctest: +SKIP
 """
 
-from ._rng import CHUNK
-from .result import SimulationResult, concat_results
-from .simulate import DEFAULT_STEPS, SimulationNoise, check_size, simulate
+import importlib
+import sys
+import types
 
 __all__ = ["simulate", "check_size", "SimulationResult", "SimulationNoise", "concat_results", "CHUNK", "DEFAULT_STEPS"]
+
+#: Where each public name lives, imported on first use (PEP 562): the result types need no
+#: numba, the simulator compiles its kernels.
+_EXPORTS = {
+    "._rng": ("CHUNK",),
+    ".result": ("SimulationResult", "concat_results"),
+    ".simulate": ("DEFAULT_STEPS", "SimulationNoise", "check_size", "simulate"),
+}
+_ORIGIN = {name: module for module, names in _EXPORTS.items() for name in names}
+
+
+def __getattr__(name):
+    if name not in _ORIGIN:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(_ORIGIN[name], __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
+
+
+class _Package(types.ModuleType):
+    """The package's module type: the function ``simulate`` keeps its name when Python binds
+    the submodule ``beamswarm.engine.simulate`` onto the package at its first import."""
+
+    def __setattr__(self, name, value):
+        if name in _ORIGIN and isinstance(value, types.ModuleType):
+            return
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package
