@@ -232,36 +232,31 @@ def _simpson_residual(model, concept, sol, times):
     """
     mid = 0.5 * (times[:-1] + times[1:])
     h = times[1] - times[0]
+    # a time-varying model's rates are read inside each interval (a jump at a grid point
+    # belongs to the interval it starts)
+    ends = np.nextafter(times[1:], times[:-1]) if is_time_varying(model) else times[1:]
+    rates = [_dense_rates(model, concept, sol, t) for t in (times[:-1], mid, ends)]
     err = 0.0
-    c = (lambda t: on_grid(model, t)) if is_time_varying(model) else (lambda t: model)
-    for name, y_of, f_of in (
-        ("eta", sol.eta, lambda t: np.einsum("kij,kj->ki", _fb_a(c(t), concept, sol.phi(t)), sol.eta(t))
-         - eq.apply(c(t).G, sol.chi(t))),
-        ("chi", sol.chi, lambda t: -(np.einsum("kij,kj->ki", _fb_b(c(t), concept, sol.phi(t)), sol.chi(t))
-                                     + np.einsum("kij,kj->ki", _fb_M(c(t), concept, sol.phi(t)), sol.eta(t)))),
-        ("phi", sol.phi, lambda t: -eq.riccati_rhs(c(t), sol.phi(t))),
-    ):
+    for name, y_of in (("eta", sol.eta), ("chi", sol.chi), ("phi", sol.phi)):
         y = y_of(times)
-        # a time-varying model's rates are read inside each interval (a jump at a grid point
-        # belongs to the interval it starts)
-        ends = np.nextafter(times[1:], times[:-1]) if is_time_varying(model) else times[1:]
-        f0, fm, f1 = f_of(times[:-1]), f_of(mid), f_of(ends)
+        f0, fm, f1 = (r[name] for r in rates)
         r = y[1:] - y[:-1] - h / 6.0 * (f0 + 4 * fm + f1)
         scale = (1.0 + np.max(np.abs(y))) * h * (1.0 + np.max(np.abs(f0)) / (1.0 + np.max(np.abs(y))))
         err = max(err, float(np.max(np.abs(r)) / scale))
     return err
 
 
-def _fb_a(model, concept, phis):
-    return eq.fb_coefficients(model, concept, phis)[0]
-
-
-def _fb_b(model, concept, phis):
-    return eq.fb_coefficients(model, concept, phis)[1]
-
-
-def _fb_M(model, concept, phis):
-    return np.broadcast_to(eq.fb_coefficients(model, concept, phis)[2], phis.shape)
+def _dense_rates(model, concept, sol, t):
+    """The right-hand sides of the ``eta``, ``chi`` and ``phi`` equations at the dense solution,
+    at the times ``t`` (the dense output evaluated once for all three)."""
+    c = on_grid(model, t) if is_time_varying(model) else model
+    phi, eta, chi = sol.phi(t), sol.eta(t), sol.chi(t)
+    a, b, M = eq.fb_coefficients(c, concept, phi)
+    return {
+        "eta": np.einsum("kij,kj->ki", a, eta) - eq.apply(c.G, chi),
+        "chi": -(np.einsum("kij,kj->ki", b, chi) + np.einsum("kij,kj->ki", np.broadcast_to(M, phi.shape), eta)),
+        "phi": -eq.riccati_rhs(c, phi),
+    }
 
 
 def _decoupling(model, concept, times, reference):

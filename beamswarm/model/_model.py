@@ -23,6 +23,7 @@ The tracking error is ``theta = C x``; the received-power attenuation factor is
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
+from functools import cached_property
 
 import numpy as np
 
@@ -284,10 +285,12 @@ class LQModel:
     def has_common_noise(self) -> bool:
         return bool(self.q0 and np.any(self.D0))
 
-    @property
+    @cached_property
     def G(self) -> np.ndarray:
-        """``G = B R^{-1} B'``, the control's effect on the drift."""
-        return self.B @ np.linalg.solve(self.R, self.B.T)
+        """``G = B R^{-1} B'``, the control's effect on the drift (computed once, read-only)."""
+        G = self.B @ np.linalg.solve(self.R, self.B.T)
+        G.setflags(write=False)
+        return G
 
     @property
     def rho(self) -> np.ndarray:
