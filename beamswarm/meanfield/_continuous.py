@@ -60,11 +60,15 @@ class DenseSolution:
     def J(self) -> float:
         return self.mean_part + self.idiosyncratic + self.common
 
+    @staticmethod
+    def _take(y, t, start, count, shape):
+        """Components ``start:start + count`` of the dense values ``y`` at ``t``, shaped."""
+        out = np.moveaxis(y[start:start + count], -1, 0).reshape((-1,) + shape)
+        return out[0] if t.ndim == 0 else out
+
     def _unpack(self, sol, t, start, count, shape):
         t = np.asarray(t, dtype=float)
-        y = sol(np.atleast_1d(t))[start:start + count]
-        out = np.moveaxis(y, -1, 0).reshape((-1,) + shape)
-        return out[0] if t.ndim == 0 else out
+        return self._take(sol(np.atleast_1d(t)), t, start, count, shape)
 
     def phi(self, t):
         n = self.n
@@ -80,6 +84,16 @@ class DenseSolution:
     def chi(self, t):
         t = np.asarray(t, dtype=float)
         return np.einsum("...ij,...j->...i", self.K(t), self.eta(t))
+
+    def sample(self, t):
+        """``(phi, K, eta, chi)`` at the times ``t``, the same values as the four methods, from
+        one evaluation of each dense output."""
+        n = self.n
+        t = np.asarray(t, dtype=float)
+        yb, yf = self.backward(np.atleast_1d(t)), self.forward(np.atleast_1d(t))
+        phi, K = self._take(yb, t, 0, n * n, (n, n)), self._take(yb, t, n * n, n * n, (n, n))
+        eta = self._take(yf, t, 0, n, (n,))
+        return phi, K, eta, np.einsum("...ij,...j->...i", K, eta)
 
 
 def _integrate(fun, t_span, y0, what, scale, limits=None, breaks=()):

@@ -236,9 +236,9 @@ def _simpson_residual(model, concept, sol, times):
     # belongs to the interval it starts)
     ends = np.nextafter(times[1:], times[:-1]) if is_time_varying(model) else times[1:]
     rates = [_dense_rates(model, concept, sol, t) for t in (times[:-1], mid, ends)]
+    phi, _, eta, chi = sol.sample(times)
     err = 0.0
-    for name, y_of in (("eta", sol.eta), ("chi", sol.chi), ("phi", sol.phi)):
-        y = y_of(times)
+    for name, y in (("eta", eta), ("chi", chi), ("phi", phi)):
         f0, fm, f1 = (r[name] for r in rates)
         r = y[1:] - y[:-1] - h / 6.0 * (f0 + 4 * fm + f1)
         scale = (1.0 + np.max(np.abs(y))) * h * (1.0 + np.max(np.abs(f0)) / (1.0 + np.max(np.abs(y))))
@@ -250,7 +250,7 @@ def _dense_rates(model, concept, sol, t):
     """The right-hand sides of the ``eta``, ``chi`` and ``phi`` equations at the dense solution,
     at the times ``t`` (the dense output evaluated once for all three)."""
     c = on_grid(model, t) if is_time_varying(model) else model
-    phi, eta, chi = sol.phi(t), sol.eta(t), sol.chi(t)
+    phi, _, eta, chi = sol.sample(t)
     a, b, M = eq.fb_coefficients(c, concept, phi)
     return {
         "eta": np.einsum("kij,kj->ki", a, eta) - eq.apply(c.G, chi),
