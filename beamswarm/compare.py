@@ -333,6 +333,7 @@ class Comparison:
             "steps": res.steps,
             "dt": res.dt,
             "seed": res.seed,
+            "sampler": res.sampler,
             "policy": self.label,
             "population_policy": res.policy,
             "deviator": res.deviator,

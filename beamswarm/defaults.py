@@ -34,12 +34,12 @@ SOLVER_METHODS = ("decoupling", "fixed-point", "newton", "direct")
 #: Population sizes and Euler steps of ``beamswarm bench`` (:func:`beamswarm.engine.bench.run_bench`).
 BENCH_AGENTS = (100_000, 1_000_000)
 BENCH_STEPS = 200
-
-
 #: The Monte Carlo engine's normal sampler (:mod:`beamswarm.engine._normal`): ``"lanes"``, vectorised
 #: SFC64 lanes; ``"sfc64"`` is the original scalar sampler. Sweeps record it in every batch, so a
 #: folder written with the other sampler is refused rather than mixed.
 SAMPLER = "lanes"
+#: The samplers by name (:data:`beamswarm.engine._normal.SAMPLERS`).
+SAMPLERS = ("lanes", "sfc64")
 
 
 def solver_steps(steps=None, scenario=None) -> int:

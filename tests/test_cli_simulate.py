@@ -27,6 +27,19 @@ def test_simulate_json_keys_and_exact_values(root, capsys):
     assert abs(z) <= z_quantile(1 - ALPHA), f"seed 17: MC cost {out['cost_mean']} vs exact {out['cost_exact_discrete']}"
 
 
+def test_simulate_samplers(root, capsys):
+    """--sampler picks the engine's sampler: recorded in the JSON; the two samplers draw other
+    numbers from the same seed; a wrong name is a usage error."""
+    args = (root / "scenarios" / "paper.toml", "--agents", 4, "--replicates", 20, "--steps", 10, "--seed", 5)
+    lanes = run_json(capsys, *args)
+    sfc64 = run_json(capsys, *args, "--sampler", "sfc64")
+    assert (lanes["sampler"], sfc64["sampler"]) == ("lanes", "sfc64")
+    assert lanes["cost_mean"] != sfc64["cost_mean"]
+    with pytest.raises(SystemExit) as exc:
+        main(["simulate", str(args[0]), "--sampler", "box-muller"])
+    assert exc.value.code == 2 and "--sampler" in capsys.readouterr().err
+
+
 def test_simulate_best_response(root, capsys):
     """Agent 0 plays its exact Euler best response; its Monte Carlo cost matches the exact value."""
     out = run_json(capsys, root / "scenarios" / "paper.toml", "--agents", 5, "--replicates", 400, "--steps", 40,

@@ -612,6 +612,21 @@ def test_cli_simulate_json(capsys):
     assert exc.value.code == 2 and "--agents" in capsys.readouterr().err
 
 
+def test_an_unknown_sampler_is_refused_by_name():
+    with pytest.raises(SimulationError, match="sampler: expected one of 'lanes', 'sfc64'"):
+        simulate(paper(), "mfg", n_agents=3, replicates=1, steps=2, rng=SEED, sampler="box-muller")
+
+
+def test_both_samplers_are_reproducible_and_differ():
+    """Each sampler: the same numbers for any thread count; the two samplers: other numbers."""
+    runs = {(s, t): simulate(paper(), "mfg", n_agents=40, replicates=6, steps=8, rng=SEED, sampler=s, threads=t)
+            for s in ("lanes", "sfc64") for t in (1, 2)}
+    for s in ("lanes", "sfc64"):
+        assert np.array_equal(runs[(s, 1)].cost, runs[(s, 2)].cost), f"sampler {s} (seed {SEED})"
+        assert runs[(s, 1)].sampler == s
+    assert not np.array_equal(runs[("lanes", 1)].cost, runs[("sfc64", 1)].cost)
+
+
 def test_bench_smoke(capsys):
     from beamswarm.cli import main
 

@@ -136,3 +136,6 @@ def test_the_parsers_choices_are_the_librarys():
     assert defaults.SOLVER_METHODS == METHODS
     assert policy.POLICIES is defaults.POLICIES
     assert (defaults.BENCH_AGENTS, defaults.BENCH_STEPS) == (bench.DEFAULT_AGENTS, bench.DEFAULT_STEPS)
+    from beamswarm.engine import _normal
+
+    assert defaults.SAMPLERS == tuple(_normal.SAMPLERS) and defaults.SAMPLER in defaults.SAMPLERS

@@ -101,6 +101,24 @@ def test_batches_of_other_settings_are_refused(tmp_path):
         run_sweep(model, out=tmp_path, **{**KW, "seed": 5})
 
 
+def test_batches_of_another_sampler_are_refused(tmp_path):
+    """A batch drawn with the other normal sampler (here relabelled so) is not mixed into the table."""
+    import json
+
+    model = scenario_model("scalar")
+    run_sweep(model, out=tmp_path, **KW)
+    path = batch_path(tmp_path, 3, 1)
+    with np.load(path, allow_pickle=False) as z:
+        data = {k: z[k] for k in z.files}
+    meta = json.loads(str(data["meta"]))
+    assert meta["sampler"] == "lanes"
+    data["meta"] = np.array(json.dumps({**meta, "sampler": "sfc64"}))
+    with open(path, "wb") as f:
+        np.savez(f, **data)
+    with pytest.raises(SweepError, match=r"other settings: sampler 'sfc64' \(this sweep: 'lanes'\)"):
+        run_sweep(model, out=tmp_path, **KW)
+
+
 @pytest.mark.parametrize("damage", ["truncate", "empty", "keyless"])
 def test_a_corrupt_batch_is_recomputed_with_a_warning(tmp_path, damage):
     model = scenario_model("scalar")

@@ -99,9 +99,15 @@ def test_control_variate_resolves_the_gap(coupled_runs):
     slope_cv = np.log(sd(a2 - e2) / sd(a1 - e1)) / np.log(n2 / n1)
     slope_naive = np.log(sd(a2) / sd(a1)) / np.log(n2 / n1)
     assert abs(slope_cv + 1.0) < 0.25 and abs(slope_naive + 0.5) < 0.25
-    for naive, ell, exact, _ in coupled_runs.values():
+    for N, (naive, ell, exact, seed) in coupled_runs.items():
         g = naive - ell
-        assert 1.96 * sd(g) / np.sqrt(g.size) < 0.2 * abs(exact)
+        half = 1.96 * sd(g) / np.sqrt(g.size)
+        # the sample sd is itself an estimate: relative standard error sqrt((kurtosis - 1) / (4 R))
+        # (delta method); the 20% requirement fails only when exceeded significantly (one-sided, ALPHA)
+        kurtosis = np.mean((g - g.mean()) ** 4) / np.var(g) ** 2
+        se_rel = np.sqrt((kurtosis - 1.0) / (4.0 * g.size))
+        bound = 0.2 * abs(exact) * (1.0 + z_quantile(1 - ALPHA) * se_rel)
+        assert half < bound, f"N={N} seed={seed}: CI half-width {half:.4g} vs 20% of the gap {0.2 * abs(exact):.4g}"
 
 
 def test_joint_gap_test_and_fit():

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 
 from ..errors import SimulationError
-from ..defaults import POLICIES
+from ..defaults import POLICIES, SAMPLER, SAMPLERS
 from ._common import dump_json, int_at_least, load, network_spec, non_negative_int, positive_int
 
 
@@ -42,6 +42,9 @@ def register(sub):
     p.add_argument("--network", type=network_spec, default=None, metavar="KIND[:k=v,...]",
                    help="interaction graph, overriding the scenario's [network] (drawn at N), e.g. ring:degree=4, "
                         "erdos-renyi:p=0.2,seed=3, geometric:radius=0.3,isolated=self, complete")
+    p.add_argument("--sampler", choices=SAMPLERS, default=SAMPLER,
+                   help=f"normal sampler of the engine (default: {SAMPLER}, vectorised SFC64 lanes; sfc64: the "
+                        "original scalar one, numpy's SFC64 raw stream); the two draw different numbers")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
@@ -74,7 +77,8 @@ def run(args):
                   deviator=BEST_RESPONSE if best else None, coupling=args.coupling,
                   threads=args.threads or os.cpu_count() or 1,
                   alpha=DEFAULT_ALPHA if args.alpha is None else args.alpha, progress=True, tau=args.threshold,
-                  snr_db=args.snr_db, network=args.network if args.network is not None else scenario.network)
+                  snr_db=args.snr_db, network=args.network if args.network is not None else scenario.network,
+                  sampler=args.sampler)
     if args.json:
         print(dump_json({"scenario": scenario.name, **cmp.to_dict(), "policy_note": note}))
     else:

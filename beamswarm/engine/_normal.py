@@ -60,6 +60,9 @@ import math
 
 import numba
 import numpy as np
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from ..defaults import SAMPLER
 from ._jit import kernel
@@ -306,6 +309,19 @@ def _lanes_finish(tail, r):
     return _finish(tail, r, _KI10, _WI10, _FI10, _MASK10, _U10, LANES_R, _INV_LANES_R)
 
 
+@intrinsic
+def _stack_words(typingctx, size):
+    """A pointer to ``size`` 64-bit words on the stack of the calling kernel (``size`` a constant):
+    the lanes' scratch, without a heap allocation per fill."""
+    if not isinstance(size, types.IntegerLiteral):
+        return None
+
+    def codegen(context, builder, signature, args):
+        return cgutils.alloca_once(builder, context.get_value_type(types.uint64), size=size.literal_value)
+
+    return types.CPointer(types.uint64)(size), codegen
+
+
 @kernel
 def _fill_lanes(state, flat):
     """Fill ``flat`` with the next ``flat.size`` normals of the ``"lanes"`` stream ``state``."""
@@ -317,8 +333,8 @@ def _fill_lanes(state, flat):
         j += 1
         p += 1
     if n - j >= LANES:
-        raw = np.empty(_BLOCK, dtype=np.uint64)
-        rejected = np.empty(_BLOCK, dtype=np.intp)
+        raw = numba.carray(_stack_words(_BLOCK), _BLOCK)
+        rejected = numba.carray(_stack_words(_BLOCK), _BLOCK)   # positions < _BLOCK, as uint64
         tail = state[_TAIL:_TAIL + 4]
         while n - j >= LANES:
             m = min(_BLOCK, (n - j) // LANES * LANES)

@@ -47,6 +47,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..defaults import BENCH_AGENTS, BENCH_STEPS
 from ..network import NetworkSpec
 from ..policy import build_policy
 from . import _kernels, _normal
@@ -54,12 +55,12 @@ from ._normal import DEFAULT_SAMPLER, SAMPLERS, fill_standard_normal, lanes_stat
 from ._rng import CHUNK
 from .simulate import simulate
 
-DEFAULT_AGENTS = (100_000, 1_000_000)
+DEFAULT_AGENTS = BENCH_AGENTS
 #: Interaction graphs benchmarked beside the complete graph, and at which N.
 DEFAULT_NETWORKS = {"ring(10)": NetworkSpec(kind="ring", degree=10),
                     "erdos-renyi(20)": NetworkSpec(kind="erdos-renyi", mean_degree=20.0, seed=1, isolated="self")}
 DEFAULT_NETWORK_AGENTS = (100_000,)
-DEFAULT_STEPS = 200
+DEFAULT_STEPS = BENCH_STEPS
 #: Steps of the (slow) numpy baseline; its per-step cost does not depend on the step.
 NUMPY_STEPS = 20
 #: Timed runs of every measurement (the fastest counts: the least disturbed by the machine).

@@ -24,8 +24,9 @@ from .._rng import CHUNK
 from .bulk import bulk_pass, init_rows
 from .replicate import begin_step, end_step, init_replicate, terminal, theta_shared
 
-#: Agents per piece of a chunk's step in :func:`run_chunked` (8 KiB of draws for two noise columns).
-PIECE = 512
+#: Agents per piece of a chunk's step in :func:`run_chunked` (32 KiB of draws for two noise
+#: columns: in L1/L2 when the pass reads them; large enough that a piece's fixed costs are small).
+PIECE = 2048
 
 
 @kernel
