@@ -8,19 +8,23 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from beamswarm.engine._normal import fill_raw, fill_standard_normal, sfc64_state
+from beamswarm.engine import _normal
+from beamswarm.engine._normal import LANES, STATE_WORDS, fill_raw, fill_standard_normal, lanes_state, sfc64_state
 
 SEED = 20240611
 #: Significance level of every hypothesis test below (two-sided).
 ALPHA = 1e-3
 Z_CRIT = stats.norm.isf(ALPHA / 2)
-DRAWS = 10 ** 6
+#: Draws per sampler for the distribution tests.
+DRAWS = 10 ** 7
 
 
-@pytest.fixture(scope="module")
-def normals():
+@pytest.fixture(scope="module", params=["sfc64", "lanes"])
+def normals(request):
+    """10**7 normals of each sampler (the same tests check both)."""
+    state = (sfc64_state if request.param == "sfc64" else lanes_state)(np.random.SeedSequence(SEED))
     out = np.empty(DRAWS)
-    fill_standard_normal(sfc64_state(np.random.SeedSequence(SEED)), out)
+    fill_standard_normal(state, out)
     return out
 
 
@@ -89,6 +93,7 @@ def test_kolmogorov_smirnov(normals):
 @pytest.mark.parametrize("name, power, expected, variance", [
     ("mean", 1, 0.0, 1.0),                 # E x = 0, Var x = 1
     ("second moment", 2, 1.0, 2.0),        # E x^2 = 1, Var x^2 = 3 - 1
+    ("third moment", 3, 0.0, 15.0),        # E x^3 = 0, Var x^3 = E x^6 = 15
     ("fourth moment", 4, 3.0, 96.0),       # E x^4 = 3, Var x^4 = 105 - 9
 ])
 def test_moments(normals, name, power, expected, variance):
@@ -97,9 +102,10 @@ def test_moments(normals, name, power, expected, variance):
     assert abs(z) < Z_CRIT, f"{name}: {estimate:.6g} vs {expected}, z = {z:.2f} (seed {SEED}, alpha {ALPHA})"
 
 
-@pytest.mark.parametrize("edge", [3.5, 4.5])
+@pytest.mark.parametrize("edge", [3.0, 3.5, 4.0, 4.5, 5.0])
 def test_tail_frequency(normals, edge):
-    """Beyond ``|x| > edge`` (3.5: layers and tail; 4.5: the tail sampler beyond r = 3.654 only)."""
+    """Beyond ``|x| > edge``: 3 and 3.5 the layers and the tail, 4 to 5 the tail samplers only
+    (beyond the base layers' edges, 3.654 for sfc64, 4.039 for lanes)."""
     p = math.erfc(edge / math.sqrt(2.0))
     count = int(np.sum(np.abs(normals) > edge))
     test = stats.binomtest(count, DRAWS, p)
@@ -108,19 +114,6 @@ def test_tail_frequency(normals, edge):
 
 
 # ----------------------------------------------------------------------------- the lanes sampler
-from beamswarm.engine import _normal  # noqa: E402
-from beamswarm.engine._normal import LANES, STATE_WORDS, lanes_state  # noqa: E402
-
-LANE_DRAWS = 10 ** 7
-
-
-@pytest.fixture(scope="module")
-def lane_normals():
-    out = np.empty(LANE_DRAWS)
-    fill_standard_normal(lanes_state(np.random.SeedSequence(SEED)), out)
-    return out
-
-
 def test_lanes_seeding_is_numpys_and_each_lane_is_numpys_sfc64():
     """The compiled seeding equals the numpy reference (lanes_state), and lane l's raw outputs
     are numpy's SFC64 from lane l's state: positions l, l + LANES, ... of the stream are the
@@ -202,38 +195,11 @@ def test_lanes_rounds_compile_to_vector_instructions():
     assert "ymm" in asm or "zmm" in asm, "the lanes' rounds did not vectorise"
 
 
-def test_lanes_kolmogorov_smirnov(lane_normals):
-    p = stats.kstest(lane_normals, "norm").pvalue
-    assert p > ALPHA, f"KS p-value {p:.3g} <= alpha {ALPHA} (seed {SEED}, {LANE_DRAWS} draws)"
-
-
-@pytest.mark.parametrize("name, power, expected, variance", [
-    ("mean", 1, 0.0, 1.0),
-    ("second moment", 2, 1.0, 2.0),
-    ("third moment", 3, 0.0, 15.0),        # E x^6 = 15
-    ("fourth moment", 4, 3.0, 96.0),
-])
-def test_lanes_moments(lane_normals, name, power, expected, variance):
-    estimate = float(np.mean(lane_normals ** power))
-    z = (estimate - expected) / math.sqrt(variance / LANE_DRAWS)
-    assert abs(z) < Z_CRIT, f"{name}: {estimate:.6g} vs {expected}, z = {z:.2f} (seed {SEED}, alpha {ALPHA})"
-
-
-@pytest.mark.parametrize("edge", [3.0, 4.0, 5.0])
-def test_lanes_tail_frequency(lane_normals, edge):
-    """|x| > 3, 4, 5 (4 and 5: beyond the base layer's edge r = 3.654, the tail sampler)."""
-    p = math.erfc(edge / math.sqrt(2.0))
-    count = int(np.sum(np.abs(lane_normals) > edge))
-    test = stats.binomtest(count, LANE_DRAWS, p)
-    assert test.pvalue > ALPHA, (f"|x| > {edge}: {count} draws, expected {LANE_DRAWS * p:.1f}, p-value "
-                                 f"{test.pvalue:.3g} (seed {SEED}, alpha {ALPHA})")
-
-
-def test_lanes_are_uncorrelated(lane_normals):
+def test_lanes_are_uncorrelated(normals):
     """Lag-k correlations for k = 1 .. 2 LANES (neighbouring lanes, and the same lane one round
     later): under independence sqrt(n) r_k is standard normal; Bonferroni over the lags at ALPHA.
     Also between the squares (dependence in scale)."""
-    x = lane_normals
+    x = normals
     n = x.size
     lags = range(1, 2 * LANES + 1)
     crit = stats.norm.isf(ALPHA / (2 * 2 * len(lags)))
