@@ -6,7 +6,7 @@ several chunks: every step runs the replicate-level first half, then each agent 
 own-noise draws (from the chunk's SFC64 stream) and its pass, the chunks spread over threads
 by a numba ``prange`` over groups of consecutive chunks, then the second half. A chunk's draws
 are made :data:`PIECE` agents at a time, each piece stepped at once while its normals are in
-the core's L1 cache (fused draws; the numbers are those of one fill and one pass). The step loop is
+the core's cache (fused draws; the numbers are those of one fill and one pass). The step loop is
 compiled, so a step costs one parallel launch (a few microseconds with OpenMP) instead of
 several Python calls per chunk. Each chunk writes its sums to its own row of ``part`` and the
 second half combines them in chunk order: the numbers depend neither on the thread count nor
@@ -24,9 +24,11 @@ from .._rng import CHUNK
 from .bulk import bulk_pass, init_rows
 from .replicate import begin_step, end_step, init_replicate, terminal, theta_shared
 
-#: Agents per piece of a chunk's step in :func:`run_chunked` (32 KiB of draws for two noise
-#: columns: in L1/L2 when the pass reads them; large enough that a piece's fixed costs are small).
-PIECE = 2048
+#: Agents per piece of a chunk's step in :func:`run_chunked`: 128 KiB of draws for two noise
+#: columns, in the core's L2 cache when the pass reads them. Measured (paper model, N = 1e5, 2
+#: threads): pieces of 2048 agents (32 KiB, L1) ran 3-8% slower than whole chunks, from a piece's
+#: fixed costs; 8192 runs as fast as whole chunks.
+PIECE = 8192
 
 
 @kernel
