@@ -64,7 +64,6 @@ from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic
 
-from ..defaults import SAMPLER
 from ._jit import kernel
 
 #: Layers of the ziggurat.
@@ -238,14 +237,19 @@ for _table in (_KIS, _WIS):
     _table.setflags(write=False)
 _U10 = np.uint64(10)
 _MASK10 = np.uint64(0x3FF)
-_U11S = np.uint64(11)
 _MASK11 = np.uint64(0x7FF)
 _INV_LANES_R = 1.0 / LANES_R
 
 #: Sampler names, and the length of their states.
 SAMPLERS = {"lanes": STATE_WORDS, "sfc64": 4}
-#: The engine's default sampler (:data:`beamswarm.defaults.SAMPLER`).
-DEFAULT_SAMPLER = SAMPLER
+
+
+@numba.njit(inline="always")
+def _lane_round(state, lane):
+    """One SFC64 round (:func:`_next`) of lane ``lane`` of a ``"lanes"`` state, in place; its output."""
+    t, a, b, c, w = _next(state[lane], state[LANES + lane], state[2 * LANES + lane], state[3 * LANES + lane])
+    state[lane], state[LANES + lane], state[2 * LANES + lane], state[3 * LANES + lane] = a, b, c, w
+    return t
 
 
 @kernel
@@ -257,16 +261,7 @@ def _rounds(state, raw, rounds):
     """
     for g in range(rounds):
         for l in range(LANES):
-            a = state[l]
-            b = state[LANES + l]
-            c = state[2 * LANES + l]
-            w = state[3 * LANES + l]
-            t = a + b + w
-            raw[g * LANES + l] = t
-            state[l] = b ^ (b >> _U11)
-            state[LANES + l] = c + (c << _U3)
-            state[2 * LANES + l] = ((c << _U24) | (c >> _U40)) + t
-            state[3 * LANES + l] = w + _U1
+            raw[g * LANES + l] = _lane_round(state, l)
 
 
 @kernel
@@ -277,7 +272,7 @@ def _transform(raw, out, rejected, m):
     for q in range(m):
         r = raw[q]
         idx = r & _MASK11
-        rabs = (r >> _U11S) & _MASK52
+        rabs = (r >> _U11) & _MASK52
         out[q] = float(np.int64(rabs)) * _WIS[idx]
         rejected[count] = q
         count += rabs >= _KIS[idx]
@@ -287,17 +282,9 @@ def _transform(raw, out, rejected, m):
 @kernel
 def _lane_normal(state, lane):
     """One normal from lane ``lane`` (the head and tail of a fill not aligned to the lanes)."""
-    a = state[lane]
-    b = state[LANES + lane]
-    c = state[2 * LANES + lane]
-    w = state[3 * LANES + lane]
-    t = a + b + w
-    state[lane] = b ^ (b >> _U11)
-    state[LANES + lane] = c + (c << _U3)
-    state[2 * LANES + lane] = ((c << _U24) | (c >> _U40)) + t
-    state[3 * LANES + lane] = w + _U1
+    t = _lane_round(state, lane)
     idx = t & _MASK11
-    rabs = (t >> _U11S) & _MASK52
+    rabs = (t >> _U11) & _MASK52
     if rabs < _KIS[idx]:
         return float(np.int64(rabs)) * _WIS[idx]
     return _lanes_finish(state[_TAIL:_TAIL + 4], t)

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 
+from ..defaults import SAMPLER
 from ..errors import ModelError
 from ..model.timevar import is_time_varying, on_grid
 from ..policy import AffinePolicy
@@ -28,7 +29,7 @@ class _Plan:
     :class:`beamswarm.engine._kernels.Plan` tuples every kernel takes.
     """
 
-    def __init__(self, model, policy, deviator, n_agents, steps, save_every, coupling, injected, sampler="lanes"):
+    def __init__(self, model, policy, deviator, n_agents, steps, save_every, coupling, injected, sampler=SAMPLER):
         self.model = model
         self.sampler = sampler
         self.N = n_agents

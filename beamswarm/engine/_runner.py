@@ -121,7 +121,6 @@ def _run_batch(plan, streams_of, lo, hi, store, s_lo, tick):
     """Replicates ``lo .. hi-1`` (local indices), whole, in lockstep, in one thread."""
     Rb = hi - lo
     N, n, steps = plan.N, plan.n, plan.steps
-    kb = int(min(steps, max(1, _BUFFER // (Rb * max(1, N * plan.qo)))))
     a, b = lo - s_lo, hi - s_lo
     batch = plan.batch(Rb, store.grid[a:b], store.scalars[a:b], store.status[a:b])
     streams = streams_of(lo, hi)
@@ -146,6 +145,7 @@ def _run_batch(plan, streams_of, lo, hi, store, s_lo, tick):
             kn.run_block(plan.kernel_model, plan.kernel_plan, batch, i0, i1, z, dW0, own, common)
             tick(Rb * (i1 - i0))
     else:
+        kb = int(min(steps, max(1, _BUFFER // (Rb * max(1, N * plan.qo)))))
         z = np.empty((Rb, kb, N, plan.qo))
         dW0 = np.zeros((Rb, kb, plan.q0e))
         none, no_common = np.zeros((0, 1, 4), dtype=np.uint64), np.zeros((0, 4), dtype=np.uint64)

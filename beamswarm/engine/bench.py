@@ -47,11 +47,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..defaults import BENCH_AGENTS, BENCH_STEPS
+from ..defaults import BENCH_AGENTS, BENCH_STEPS, SAMPLER
 from ..network import NetworkSpec
 from ..policy import build_policy
 from . import _kernels, _normal
-from ._normal import DEFAULT_SAMPLER, SAMPLERS, fill_standard_normal, lanes_state, sfc64_state
+from ._normal import fill_standard_normal, lanes_state, sfc64_state
 from ._rng import CHUNK
 from .simulate import simulate
 
@@ -128,7 +128,7 @@ def numpy_euler(model, policy, *, n_agents, steps, rng, save_every, weights=None
     return float(np.mean(cost)), float(power[-1])
 
 
-def rng_only(normals_per_step, steps, seed, threads=1, sampler=DEFAULT_SAMPLER):
+def rng_only(normals_per_step, steps, seed, threads=1, sampler=SAMPLER):
     """Seconds to draw ``steps`` times ``normals_per_step`` normals with one of the engine's samplers.
 
     ``threads`` threads draw in parallel, each from its own stream into its own buffer, each

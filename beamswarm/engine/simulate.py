@@ -58,11 +58,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import budget
-from ..defaults import SIMULATION_STEPS
+from ..defaults import SAMPLER, SIMULATION_STEPS
 from ..errors import SimulationError
 from ..policy import resolve_policy
 from ._plan import _Plan
-from ._normal import DEFAULT_SAMPLER
 from ._rng import check_sampler, resolve_seed
 from ..model.timevar import is_time_varying
 from ._graph_runner import GraphRunner, agent_cost_summary
@@ -162,7 +161,7 @@ def check_size(model, *, n_agents, replicates, steps, coupling=False, threads=1,
 
 def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threads=1, deviator=None,
              coupling=False, save_every=None, noise=None, replicate_offset=0, progress=False,
-             return_final_states=False, network=None, sampler=DEFAULT_SAMPLER) -> SimulationResult:
+             return_final_states=False, network=None, sampler=SAMPLER) -> SimulationResult:
     """Monte Carlo of ``n_agents`` agents playing ``policy``, ``replicates`` independent times.
 
     Parameters
