@@ -52,11 +52,9 @@ def test_result_plots(tmp_path):
         axes[0].figure.savefig(tmp_path / "p.png")
 
 
-def test_figures_script_draws_every_readme_figure(root, tmp_path):
-    """analysis/figures.py (tiny sizes, headless) writes every image README.md and docs/*.md show
-    from docs/, and draws nothing else: no README figure can go stale."""
+def readme_figures(root) -> set:
+    """The names of the images README.md and docs/*.md show (each must lie in docs/ and exist)."""
     import re
-    import subprocess
 
     shown = set()
     for doc in [root / "README.md", *sorted((root / "docs").glob("*.md"))]:
@@ -65,6 +63,29 @@ def test_figures_script_draws_every_readme_figure(root, tmp_path):
             assert path.parent == (root / "docs").resolve(), f"{doc.name}: image {target} is not under docs/"
             assert path.exists(), f"{doc.name}: image {target} is missing"
             shown.add(path.name)
+    return shown
+
+
+def test_figures_script_knows_every_readme_figure(root):
+    """analysis/figures.py's table of figures is exactly the images README.md and docs/*.md show
+    (that it draws each of them is the slow test below, run in CI's second step)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("figures_script", root / "analysis" / "figures.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    shown = readme_figures(root)
+    assert set(script.FIGURES) == shown, (f"in the script but not shown: {sorted(set(script.FIGURES) - shown)}; "
+                                          f"shown but not in the script: {sorted(shown - set(script.FIGURES))}")
+
+
+@pytest.mark.slow
+def test_figures_script_draws_every_readme_figure(root, tmp_path):
+    """analysis/figures.py (tiny sizes, headless) writes every image README.md and docs/*.md show
+    from docs/, and draws nothing else: no README figure can go stale."""
+    import subprocess
+
+    shown = readme_figures(root)
     env = dict(__import__("os").environ, MPLBACKEND="Agg")
     done = subprocess.run([sys.executable, str(root / "analysis" / "figures.py"), "--tiny", "--out", str(tmp_path)],
                           capture_output=True, text=True, env=env, timeout=900)

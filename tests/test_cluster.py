@@ -236,8 +236,10 @@ def test_import_beamswarm_does_not_import_dask():
     assert p.returncode == 0, p.stderr
 
 
+@pytest.mark.slow
 def test_bench_script_smoke(tmp_path):
-    """analysis/bench_cluster.py on a tiny size (1 worker): it runs and its two tables agree."""
+    """analysis/bench_cluster.py on a tiny size (1 worker): it runs and its two tables agree (slow: a
+    local cluster of its own; the cluster's tables are the fixture tests' above)."""
     p = subprocess.run([sys.executable, str(ROOT / "analysis" / "bench_cluster.py"), str(ROOT / "scenarios" / "paper.toml"),
                         "--agents", "2,3", "--replicates", "4", "--batch-size", "2", "--steps", "5", "--workers", "1",
                         "--large-agents", "20"], cwd=tmp_path, env=ENV, capture_output=True, text=True, timeout=180)

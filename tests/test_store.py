@@ -41,10 +41,12 @@ def reference(tmp_path_factory):
     return (out / "sweep.csv").read_bytes()
 
 
-def test_two_writers_one_is_refused_cleanly(tmp_path, reference):
-    """Two identical sweeps started together into one OUT, 10 times: each time both finish, or one
-    finishes and the other is refused in one line naming the holder; the table is the single run's."""
-    for attempt in range(10):
+@pytest.mark.parametrize("attempts", [pytest.param(3, id="3"), pytest.param(20, id="20", marks=pytest.mark.slow)])
+def test_two_writers_one_is_refused_cleanly(tmp_path, reference, attempts):
+    """Two identical sweeps started together into one OUT, ``attempts`` times (3 in the default run,
+    20 under -m slow, to meet more of the race's timings): each time both finish, or one finishes and
+    the other is refused in one line naming the holder; the table is the single run's."""
+    for attempt in range(attempts):
         out = tmp_path / f"try{attempt}"
         procs = [sweep_cli(out, wait=False) for _ in range(2)]
         results = [(p.wait(timeout=300), *p.communicate()) for p in procs]
