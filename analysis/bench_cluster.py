@@ -34,8 +34,8 @@ def main(argv=None) -> int:
 
     from beamswarm import load_scenario
     from beamswarm.stats import z_quantile
-    from beamswarm.sweep import sweep
-    from beamswarm.sweep.cluster import connect
+    from beamswarm.sweeps import sweep
+    from beamswarm.sweeps.cluster import connect
 
     model = load_scenario(args.scenario).model
     kw = dict(n_agents=args.agents, replicates=args.replicates, steps=args.steps, seed=1, batch_size=args.batch_size)

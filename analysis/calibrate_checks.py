@@ -31,7 +31,7 @@ from scipy import stats
 
 from beamswarm import load_scenario, simulate
 from beamswarm.checks import JointTest, family_level
-from beamswarm.compare import make_checks
+from beamswarm.comparison import make_checks
 from beamswarm.exact import exact_reference
 from beamswarm.link import LINK_METRICS, exact_link_metric_paths, link_metric_checks, metric_laws, save_steps_of
 from beamswarm.policy import resolve_policy

@@ -23,7 +23,7 @@ import numpy as np  # noqa: E402
 from beamswarm import load_scenario  # noqa: E402
 from beamswarm.defaults import simulation_steps  # noqa: E402
 from beamswarm.stats import fit_power_law  # noqa: E402
-from beamswarm.sweep import joint_gap_test, run_sweep, write_figures  # noqa: E402
+from beamswarm.sweeps import joint_gap_test, run_sweep, write_figures  # noqa: E402
 
 DEFAULT_AGENTS = "2,5,10,20,50,100,200,500,1000"
 

@@ -57,7 +57,7 @@ def paper_sweep(size):
     """The README's paper sweep: its gap and cost figures."""
     from beamswarm import load_scenario
     from beamswarm.plotting import plot_sweep
-    from beamswarm.sweep import sweep
+    from beamswarm.sweeps import sweep
 
     model = load_scenario(SCENARIOS / "paper.toml").model
     result = sweep(model, "mfg", seed=1, **SIZES[size]["sweep"])
@@ -105,7 +105,7 @@ def paper_solve(size):
 
 def nplayer_gaps(size):
     """analysis/nplayer_study.py's figure: the three finite-N errors on its three default scenarios."""
-    from beamswarm.sweep.core import parse_agents
+    from beamswarm.sweeps.core import parse_agents
 
     study = _script("nplayer_study")
     sizes = SIZES[size]["nplayer"]

@@ -75,7 +75,7 @@ def run_study(scenario, *, sizes, policy="mfg", p=0.2, log_degree=2.0, ring_degr
                    "gap_x_degree": (ex.J_population - J_inf) * net.mean_degree,
                    "J_max": ex.J_max, "J_min": ex.J_min, "spread": ex.J_max - ex.J_min}
             if mc_replicates:
-                from beamswarm.compare import compare
+                from beamswarm.comparison import compare
 
                 cmp = compare(model, policy, n_agents=N, replicates=mc_replicates, steps=mc_steps, rng=seed,
                               threads=threads, network=net, exploitability=False)

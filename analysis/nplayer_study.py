@@ -38,7 +38,7 @@ from beamswarm import load_scenario  # noqa: E402
 from beamswarm.nash import nash_equilibrium, nash_scan  # noqa: E402
 from beamswarm.nash.scan import gap_fits  # noqa: E402
 from beamswarm.plotting import plot_nash_vs_n  # noqa: E402
-from beamswarm.sweep.core import parse_agents  # noqa: E402
+from beamswarm.sweeps.core import parse_agents  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 DEFAULT_SCENARIOS = [ROOT / "scenarios" / f"{name}.toml" for name in ("paper", "shared_los", "systemic_risk")]

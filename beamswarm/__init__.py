@@ -13,20 +13,22 @@ simulate, SimulationResult, concat_results
 exact_cost, best_response, exploitability, social_optimum
     exact finite-N theory
 compare, Comparison
-    Monte Carlo beside exact theory: one check per quantity (:mod:`beamswarm.checks`: Check,
+    Monte Carlo beside exact theory (:mod:`beamswarm.comparison`): one check per quantity (:mod:`beamswarm.checks`: Check,
     JointTest), a joint verdict
 nash_equilibrium, NashEquilibrium, nash_scan
     the N-player game's own exact Nash equilibria (closed- and open-loop), and the finite-N errors
 sweep, SweepResult, run_sweep, open_sweep, load_sweep
-    N-sweeps in memory, and into a resumable folder
+    N-sweeps in memory, and into a resumable folder (:mod:`beamswarm.sweeps`)
+
+Modules and the functions they hold have distinct names (``beamswarm.comparison`` holds
+``compare``, ``beamswarm.sweeps`` holds ``sweep``), so ``import beamswarm.sweeps.core`` and
+``beamswarm.sweep`` both mean what they say.
 
 Statistical assertions for test suites are in :mod:`beamswarm.testing` (with a pytest plugin,
 :mod:`beamswarm.pytest_plugin`).
 """
 
 import importlib
-import sys
-import types
 
 from .errors import BeamswarmError, ModelError, ScenarioError, SimulationError, SolverError
 
@@ -52,14 +54,14 @@ _EXPORTS = {
     ".policy": ("AffinePolicy", "build_policy", "POLICIES"),
     ".engine": ("simulate", "SimulationResult", "concat_results"),
     ".exact": ("exact_cost", "best_response", "exploitability", "social_optimum"),
-    ".compare": ("compare", "Comparison"),
+    ".comparison": ("compare", "Comparison"),
     ".nash": ("nash_equilibrium", "NashEquilibrium", "nash_scan"),
-    ".sweep": ("sweep", "SweepResult", "run_sweep", "open_sweep", "load_sweep"),
+    ".sweeps": ("sweep", "SweepResult", "run_sweep", "open_sweep", "load_sweep"),
 }
 _ORIGIN = {name: module for module, names in _EXPORTS.items() for name in names}
 #: Submodules reachable as attributes (``beamswarm.meanfield``) without an import of their own.
-_SUBMODULES = ("budget", "checks", "cli", "compare", "defaults", "engine", "errors", "exact", "link", "meanfield",
-               "model", "nash", "network", "plotting", "policy", "stats", "sweep", "tables", "testing")
+_SUBMODULES = ("budget", "checks", "cli", "comparison", "defaults", "engine", "errors", "exact", "link", "meanfield",
+               "model", "nash", "network", "plotting", "policy", "stats", "sweeps", "tables", "testing")
 
 
 def __getattr__(name):
@@ -76,16 +78,3 @@ def __getattr__(name):
 def __dir__():
     return sorted(set(globals()) | set(__all__) | set(_SUBMODULES))
 
-
-class _Package(types.ModuleType):
-    """The package's module type. Python binds a submodule onto its package when it is first
-    imported; ``compare`` and ``sweep`` are public functions named like their modules, and keep
-    their names (``beamswarm.compare`` is the function, as it always was)."""
-
-    def __setattr__(self, name, value):
-        if name in _ORIGIN and isinstance(value, types.ModuleType):
-            return
-        super().__setattr__(name, value)
-
-
-sys.modules[__name__].__class__ = _Package

@@ -13,14 +13,14 @@ development machine, a 2-core AMD EPYC, and rounded down so that the estimate er
 Where each rule lives (each calls :func:`check` or :func:`check_time`):
 
 * the Monte Carlo engine, ``beamswarm.engine.check_size``; the sweep's units and the batches it
-  holds, ``beamswarm.sweep.core.check_plan_size`` (a study checks every point's sweep before
-  it starts, and has at most ``beamswarm.sweep.study.MAX_POINTS`` points);
+  holds, ``beamswarm.sweeps.core.check_plan_size`` (a study checks every point's sweep before
+  it starts, and has at most ``beamswarm.sweeps.study.MAX_POINTS`` points);
 * the link report, ``beamswarm.link.check_link_size``;
 * graphs: :func:`beamswarm.network.check_graph_size` (edges of a family before drawing it; an
   edge file's size, ``beamswarm.network.MAX_EDGE_FILE_BYTES``), and the exact theory on a graph,
   ``beamswarm.exact.graph.check_graph_theory`` (the dense method beyond ``DENSE_LIMIT`` is refused);
 * schedules: ``beamswarm.model.timevar.MAX_BREAKPOINTS``;
-* local dask workers: at most the CPUs (``beamswarm.sweep.cluster.check_workers``).
+* local dask workers: at most the CPUs (``beamswarm.sweeps.cluster.check_workers``).
 """
 
 from __future__ import annotations

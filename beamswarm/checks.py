@@ -2,7 +2,7 @@
 :class:`JointTest` per family of checks.
 
 Every comparison (:func:`beamswarm.compare`), link report (:func:`beamswarm.link.link_report`),
-link study, sweep gap test (:func:`beamswarm.sweep.joint_gap_test`), parameter study and
+link study, sweep gap test (:func:`beamswarm.sweeps.joint_gap_test`), parameter study and
 assertion (:mod:`beamswarm.testing`) builds its checks here and judges them here.
 
 A check

@@ -268,7 +268,7 @@ def plot_mean_over_time(times, mean_avg, mean_second, eta, *, n_agents, replicat
 
 
 def plot_sweep(result) -> dict:
-    """The figures of a :class:`beamswarm.sweep.SweepResult`: ``{name: Figure}`` with cost, gap,
+    """The figures of a :class:`beamswarm.sweeps.SweepResult`: ``{name: Figure}`` with cost, gap,
     exploitability and chaos against N, the N-player game against its limit (``nash_vs_N``,
     :func:`plot_nash_vs_n`), and the empirical mean over time at three N (plot_mean_over_n)."""
     plt = _plt()
@@ -318,7 +318,7 @@ def plot_mean_over_n(paths, *, state_names, count=3):
 
 
 def plot_comparison(cmp, ax=None):
-    """A :class:`beamswarm.compare.Comparison`: the empirical mean with its spread, its exact mean at
+    """A :class:`beamswarm.comparison.Comparison`: the empirical mean with its spread, its exact mean at
     the run's dt (dotted) and the mean field eta (dashed)."""
     res = cmp.simulation
     ax = plot_mean_over_time(res.save_times, res.mean_avg, res.mean_second, None, n_agents=res.n_agents,

@@ -81,11 +81,11 @@ EDGES = _edges()
 
 def test_the_parser_sees_the_imports():
     """A check of the check: known edges are found, module- and function-level."""
-    assert "beamswarm.policy" in EDGES["beamswarm.compare"]           # module level
-    assert "beamswarm.plotting" in EDGES["beamswarm.compare"]         # inside Comparison.plot
-    assert "beamswarm.engine" in EDGES["beamswarm.sweep.core"]        # inside run_batch
-    assert "beamswarm.compare" in EDGES["beamswarm"]                  # a lazy export (_EXPORTS)
-    assert "beamswarm.engine.simulate" in EDGES["beamswarm.engine"]
+    assert "beamswarm.policy" in EDGES["beamswarm.comparison"]        # module level
+    assert "beamswarm.plotting" in EDGES["beamswarm.comparison"]      # inside Comparison.plot
+    assert "beamswarm.engine" in EDGES["beamswarm.sweeps.core"]       # inside run_batch
+    assert "beamswarm.comparison" in EDGES["beamswarm"]               # a lazy export (_EXPORTS)
+    assert "beamswarm.engine.simulation" in EDGES["beamswarm.engine"]
 
 
 def test_no_import_cycles():
@@ -140,6 +140,54 @@ def test_no_module_imports_another_packages_private_module():
             if not (src == owner or src.startswith(owner + ".")):
                 bad.append(f"{src} -> {t}")
     assert not bad, bad
+
+
+def _bound_names(tree) -> set:
+    """The names a package's ``__init__`` binds to objects of its own: its ``__all__``, the names of
+    its lazy export table ``_EXPORTS``, ``from ... import name``, definitions and assignments (a
+    submodule bound by ``from . import sub`` is the module itself, not a shadow)."""
+    names = set()
+    for node in tree.body:
+        if isinstance(node, ast.Assign):
+            for t in node.targets:
+                if isinstance(t, ast.Name):
+                    names.add(t.id)
+                    if t.id == "__all__":
+                        names |= {e.value for e in node.value.elts}
+                    if t.id == "_EXPORTS":
+                        names |= {e.value for v in node.value.values for e in v.elts}
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names |= {a.asname or a.name for a in node.names}
+        elif isinstance(node, (ast.FunctionDef, ast.ClassDef)):
+            names.add(node.name)
+    return names
+
+
+def shadowed_modules(modules: dict) -> list:
+    """Modules whose package binds their name to something else (``beamswarm.compare`` the
+    function beside a module ``beamswarm/compare.py``): ``import package.name as m`` would give
+    that object, not the module."""
+    packages = {n: p for n, p in modules.items() if p.name == "__init__.py"}
+    out = []
+    for name in modules:
+        parent, _, leaf = name.rpartition(".")
+        if parent in packages and leaf in _bound_names(ast.parse(packages[parent].read_text())):
+            out.append(name)
+    return sorted(out)
+
+
+def test_no_public_module_is_shadowed_by_a_function(tmp_path):
+    """Modules and the functions they hold have distinct names (beamswarm.comparison holds compare,
+    beamswarm.sweeps holds sweep). The check of the check: a package whose ``__init__`` exports a
+    function named like its module, directly or lazily, is found."""
+    assert not shadowed_modules(MODULES)
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text('from .run import run\n_EXPORTS = {".fit": ("fit",)}\n')
+    for leaf in ("run", "fit", "other"):
+        (pkg / f"{leaf}.py").write_text(f"def {leaf}():\n    pass\n")
+    fake = {"pkg": pkg / "__init__.py", **{f"pkg.{leaf}": pkg / f"{leaf}.py" for leaf in ("run", "fit", "other")}}
+    assert shadowed_modules(fake) == ["pkg.fit", "pkg.run"]
 
 
 #: What makes a class a check: an exact value beside a test statistic or p-value.

@@ -18,8 +18,8 @@ import time
 import numpy as np
 import pytest
 
-from beamswarm.sweep import run_sweep, sweep
-from beamswarm.sweep.core import SweepPlan, UnitDelay
+from beamswarm.sweeps import run_sweep, sweep
+from beamswarm.sweeps.core import SweepPlan, UnitDelay
 from conftest import ROOT, scenario_model
 
 distributed = pytest.importorskip("distributed")
@@ -229,7 +229,7 @@ def test_a_process_pool_gives_the_same_table():
 
 
 def test_import_beamswarm_does_not_import_dask():
-    code = ("import sys, beamswarm, beamswarm.sweep, beamswarm.cli, beamswarm.sweep.store;"
+    code = ("import sys, beamswarm, beamswarm.sweeps, beamswarm.cli, beamswarm.sweeps.store;"
             "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed'));"
             "assert not bad, bad")
     p = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=120)

@@ -13,7 +13,7 @@ from scipy import stats
 
 from beamswarm import compare
 from beamswarm.checks import mean_check
-from beamswarm.compare import BEST_RESPONSE
+from beamswarm.comparison import BEST_RESPONSE
 from beamswarm.engine import simulate
 from beamswarm.errors import ModelError
 from beamswarm.exact import exact_cost
@@ -119,7 +119,7 @@ def test_cost_mean_field_is_the_policys_own_limit(root):
     deterministic-offset feedback under common noise, az/el scenario) gets a note saying the
     difference does not depend on N; the measured-mean feedback gets none."""
     from beamswarm import load_scenario
-    from beamswarm.sweep.core import ExactColumns
+    from beamswarm.sweeps.core import ExactColumns
 
     model = load_scenario(root / "scenarios" / "azel.toml").model
     for policy, noted in (("mfg", True), ("mfg-feedback", False)):

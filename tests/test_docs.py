@@ -264,7 +264,7 @@ def load_toml_block(block: Block, cwd: Path) -> None:
 
     data = tomllib.loads(block.text)
     if "vary" in data:
-        from beamswarm.sweep.study import load_study
+        from beamswarm.sweeps.study import load_study
 
         path = cwd / "scenarios" / "studies" / f"doc_block_{block.line}.toml"
         path.write_text(block.text)
@@ -420,7 +420,7 @@ def test_scenario_reference_lists_every_key_the_loader_accepts():
 
 def test_schedule_and_study_references_list_every_key():
     from beamswarm.model.timevar import SCHEDULE_KEYS
-    from beamswarm.sweep.study import KEYS
+    from beamswarm.sweeps.study import KEYS
 
     assert set(reference_keys("Tables of breakpoints")) == set(SCHEDULE_KEYS)
     study = {f"{path}.{key}" if path else key for path, (req, opt) in KEYS.items() for key in req + opt}
@@ -429,7 +429,7 @@ def test_schedule_and_study_references_list_every_key():
 
 def test_every_study_file_loads():
     """The committed study files load (docs blocks may run them on a cut copy)."""
-    from beamswarm.sweep.study import load_study
+    from beamswarm.sweeps.study import load_study
 
     files = sorted((ROOT / "scenarios" / "studies").glob("*.toml"))
     assert files
@@ -445,7 +445,7 @@ def test_collections_prepend_their_keys_to_the_long_schema():
     import pandas as pd
 
     from beamswarm.engine.bench import BenchResult
-    from beamswarm.sweep.study import STUDY_COLUMNS, StudyResult, load_study
+    from beamswarm.sweeps.study import STUDY_COLUMNS, StudyResult, load_study
     from beamswarm.tables import LONG_COLUMNS
 
     study = load_study(ROOT / "tests" / "data" / "study_tiny.toml")

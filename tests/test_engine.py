@@ -176,7 +176,7 @@ def test_limit_paths_are_the_mean_field_recursion_with_the_common_noise():
     """With coupling the engine reports the limit mean m the twins see: m_{i+1} = m_i +
     ((A + Gamma - B(K + L)) m_i - B k) dt + D0 dW0_i, here written out with the given dW0 (to
     1e-12); without common noise it is the deterministic recursion of the sweep's gap code."""
-    from beamswarm.sweep import limit_mean_path
+    from beamswarm.sweeps import limit_mean_path
 
     model = paper(True, Gamma=[[0.5, 0.2], [0.0, 0.3]], D0=[[0.3], [math.sqrt(0.5)]])
     policy = build_policy(model, "mfg-feedback")
@@ -496,7 +496,7 @@ def test_one_batch_equals_two_halves():
 def test_large_runs_keep_averages_only(monkeypatch):
     """Past the size limit the save-grid paths are dropped, replicates are processed in
     superblocks, and the averages and per-replicate scalars are unchanged."""
-    sim = importlib.import_module("beamswarm.engine.simulate")  # the module, not the function
+    sim = importlib.import_module("beamswarm.engine.simulation")  # the module, not the function
 
     model = paper(Sigma0=np.diag([1.0, 0.5]))
     kw = dict(n_agents=4, replicates=10, steps=12, rng=SEED, coupling=True, save_every=3)

@@ -171,7 +171,7 @@ def test_complete_graph_is_todays_path_bitwise():
 def test_graph_kernels_on_a_complete_adjacency_agree_with_the_leave_one_out_path(monkeypatch):
     """Forced through the graph kernels, the complete graph draws the same normals and gives the
     O(N) path's numbers to rounding; the shared state is stepped with the same arithmetic (bitwise)."""
-    sim = importlib.import_module("beamswarm.engine.simulate")
+    sim = importlib.import_module("beamswarm.engine.simulation")
     for model, policy in ((common_noise_model(), "mfg-feedback"), (paper_model(True), "mfg")):
         kw = dict(n_agents=9, replicates=6, steps=12, rng=SEED, save_every=3,
                   deviator=build_policy(model, "mfg").shifted(dk=[2.0]))
@@ -277,7 +277,7 @@ def test_shared_los_on_a_ring_matches_exact():
 
 # ----------------------------------------------------------------------------- compare and CLI
 def test_compare_on_a_ring_threads_the_network_to_engine_and_theory():
-    from beamswarm.compare import compare
+    from beamswarm.comparison import compare
 
     model = paper_model()
     cmp = compare(model, "mfg", n_agents=12, replicates=300, steps=20, rng=15, network=RING)
@@ -300,7 +300,7 @@ def test_compare_on_a_ring_threads_the_network_to_engine_and_theory():
 
 
 def test_compare_on_the_complete_graph_keeps_todays_numbers_and_lists_the_agents():
-    from beamswarm.compare import compare
+    from beamswarm.comparison import compare
 
     model = paper_model()
     kw = dict(n_agents=6, replicates=20, steps=10, rng=16)
@@ -314,7 +314,7 @@ def test_compare_on_the_complete_graph_keeps_todays_numbers_and_lists_the_agents
 
 
 def test_graph_exploitability_is_omitted_past_the_limit(monkeypatch):
-    compare_module = importlib.import_module("beamswarm.compare")   # the module, not the function
+    compare_module = importlib.import_module("beamswarm.comparison")   # the module, not the function
     reference = importlib.import_module("beamswarm.exact.reference")   # where exact_reference reads its limit
     monkeypatch.setattr(reference, "GRAPH_EXPLOITABILITY_LIMIT", 10)
     cmp = compare_module.compare(paper_model(), "mfg", n_agents=8, replicates=5, steps=4, rng=17, network=RING)

@@ -74,7 +74,7 @@ def run_simulate(path, tmp_path, capsys):
 
 def run_compare(path, tmp_path, capsys):
     """The library entry point: ``compare`` on the scenario's model and network."""
-    from beamswarm.compare import compare
+    from beamswarm.comparison import compare
     from beamswarm.model import load_scenario
 
     try:

@@ -19,7 +19,7 @@ HEAVY = ("numba", "pandas", "matplotlib", "scipy.stats", "dask", "distributed")
 #: Not needed to build the command line either.
 NUMERIC = ("numpy", "scipy") + HEAVY
 
-SUBPACKAGES = ("meanfield", "model", "engine", "exact", "sweep", "link", "network", "testing")
+SUBPACKAGES = ("meanfield", "model", "engine", "exact", "sweeps", "link", "network", "testing")
 
 
 def loaded_after(code: str, *, watch=NUMERIC) -> list:
@@ -65,7 +65,7 @@ def test_solve_loads_neither_numba_nor_pandas_nor_matplotlib():
 
 
 @pytest.mark.parametrize("module", [f"beamswarm.{name}" for name in SUBPACKAGES if name != "engine"]
-                         + ["beamswarm.policy", "beamswarm.compare", "beamswarm.plotting", "beamswarm.sweep.study"])
+                         + ["beamswarm.policy", "beamswarm.comparison", "beamswarm.plotting", "beamswarm.sweeps.study"])
 def test_importing_a_module_loads_nothing_heavy(module):
     assert loaded_after(f"import {module}", watch=HEAVY) == []
 
@@ -108,21 +108,23 @@ def test_submodules_are_attributes():
 
 
 @pytest.mark.parametrize("module, package, name", [
-    ("beamswarm.compare", "beamswarm", "compare"),
-    ("beamswarm.sweep.core", "beamswarm", "sweep"),
-    ("beamswarm.engine.simulate", "beamswarm.engine", "simulate"),
-    ("beamswarm.meanfield.solve", "beamswarm.meanfield", "solve"),
-    ("beamswarm.exact.best_response", "beamswarm.exact", "best_response"),
+    ("beamswarm.comparison", "beamswarm", "compare"),
+    ("beamswarm.sweeps.core", "beamswarm", "sweep"),
+    ("beamswarm.engine.simulation", "beamswarm.engine", "simulate"),
+    ("beamswarm.meanfield.solver", "beamswarm.meanfield", "solve"),
+    ("beamswarm.exact.deviation", "beamswarm.exact", "best_response"),
 ])
-def test_a_function_named_like_its_module_keeps_its_name(module, package, name):
-    """Importing the module ``beamswarm.compare`` first (Python then binds the module onto the
-    package) leaves ``beamswarm.compare`` the function, as with eager imports."""
-    code = (f"import importlib\n"
-            f"importlib.import_module({module!r})\n"
+def test_a_module_and_its_function_have_distinct_names(module, package, name):
+    """``import beamswarm.comparison as m`` gives the module and ``beamswarm.compare`` the
+    function, in either import order (a module named like a function would be shadowed by it)."""
+    code = (f"import importlib, types\n"
+            f"import {module} as m\n"
+            f"assert isinstance(m, types.ModuleType), m\n"
             f"from {package} import {name} as value\n"
             f"import {package}\n"
             f"assert callable(value) and value.__name__ == {name!r}, value\n"
-            f"assert {package}.{name} is value\n")
+            f"assert {package}.{name} is value\n"
+            f"assert importlib.import_module({module!r}) is m\n")
     loaded_after(code)
 
 

@@ -275,7 +275,7 @@ def test_monte_carlo_of_the_nash_policy():
     shared-LoS scenarios: every testable check of the six comparisons (cost, the mean at T per state,
     ...) in ONE joint test (Holm) at family level alpha = 0.01. Fixed seeds."""
     from beamswarm.checks import JointTest
-    from beamswarm.compare import compare
+    from beamswarm.comparison import compare
 
     alpha, steps, R = 0.01, 20, 64
     rows = []

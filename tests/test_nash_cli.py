@@ -18,7 +18,7 @@ RTOL = 1e-9
 
 @pytest.fixture(scope="module")
 def paper_sweep():
-    from beamswarm.sweep import sweep
+    from beamswarm.sweeps import sweep
 
     return sweep(scenario_model("paper"), n_agents=[2, 4, 8], replicates=8, steps=10, seed=3)
 
@@ -27,7 +27,7 @@ def test_sweep_rows_have_the_nash_columns(paper_sweep):
     """Every sweep row carries the N-player game beside its limit (beamswarm.nash.scan), the same numbers
     as nash_equilibrium and the mean field solution, and the sweep's own exploitability column stays its policy's."""
     from beamswarm.meanfield import decoupling_solution
-    from beamswarm.sweep.core import COLUMNS
+    from beamswarm.sweeps.core import COLUMNS
 
     model = scenario_model("paper")
     t = paper_sweep.table
@@ -57,7 +57,7 @@ def test_a_sweep_of_the_nash_policy(tmp_path):
     """policy="nash" in a folder sweep: each N runs its own equilibrium, its exact columns are the
     equilibrium's (Euler and continuous), the pathwise gap agrees with its exact value (joint test),
     and the folder reopens (open_sweep resolves the policy at N)."""
-    from beamswarm.sweep import open_sweep, run_sweep
+    from beamswarm.sweeps import open_sweep, run_sweep
 
     model = scenario_model("shared_los")
     res = run_sweep(model, n_agents=[2, 6], replicates=24, steps=10, seed=11, policy="nash", out=tmp_path / "s")
@@ -79,7 +79,7 @@ def test_a_sweep_of_the_nash_policy(tmp_path):
 
 
 def test_study_accepts_the_nash_policy(tmp_path):
-    from beamswarm.sweep.study import load_study
+    from beamswarm.sweeps.study import load_study
 
     study = tmp_path / "s.toml"
     study.write_text(f'scenario = "{PAPER}"\nagents = [2, 4]\nreplicates = 4\nsteps = 5\npolicy = "nash"\n'

@@ -15,8 +15,8 @@ import warnings
 import numpy as np
 import pytest
 
-from beamswarm.sweep import SweepError, SweepWarning, open_sweep, run_sweep
-from beamswarm.sweep.store import Store, batch_path
+from beamswarm.sweeps import SweepError, SweepWarning, open_sweep, run_sweep
+from beamswarm.sweeps.store import Store, batch_path
 from conftest import ROOT, scenario_model
 
 SCALAR = ROOT / "scenarios" / "scalar.toml"
@@ -352,8 +352,8 @@ def test_a_time_varying_model_sweeps_stores_and_resumes(tmp_path):
     schedules are stored in model.json, the fingerprint covers them, plot reads them back, and a
     resumed sweep gives the identical table."""
     from beamswarm.model import load_scenario
-    from beamswarm.sweep.core import model_fingerprint
-    from beamswarm.sweep.store import model_from_json
+    from beamswarm.sweeps.core import model_fingerprint
+    from beamswarm.sweeps.store import model_from_json
 
     model = load_scenario(ROOT / "scenarios" / "maneuver.toml").model
     kw = dict(n_agents=[2, 3], replicates=6, steps=6, seed=4, batch_size=3)

@@ -7,8 +7,8 @@ import sys
 import pandas as pd
 import pytest
 
-from beamswarm.sweep import SweepError
-from beamswarm.sweep.study import STATUS_COLUMNS, STUDY_COLUMNS, load_study, run_study, write_study_figures
+from beamswarm.sweeps import SweepError
+from beamswarm.sweeps.study import STATUS_COLUMNS, STUDY_COLUMNS, load_study, run_study, write_study_figures
 from conftest import ROOT
 
 STUDY = """
@@ -141,7 +141,7 @@ def test_bad_values_and_sizes_are_refused_before_anything_is_written(study_file,
 def test_a_study_of_the_network_degree_has_one_row_per_graph(tmp_path):
     """network.degree = [2, 4] on the ring scenario wrote identical rows (the sweep ignored [network]):
     now each point is swept on its own ring, with that ring's exact gap."""
-    from beamswarm.compare import exact_reference
+    from beamswarm.comparison import exact_reference
     from beamswarm.model import load_scenario
     from beamswarm.network import NetworkSpec
 

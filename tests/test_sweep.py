@@ -11,7 +11,7 @@ from beamswarm.engine import simulate
 from beamswarm.exact import exact_cost
 from beamswarm.policy import build_policy
 from beamswarm.stats import fit_power_law, z_quantile
-from beamswarm.sweep import SweepError, gap_control_variate, joint_gap_test, load_sweep, point_seed, run_sweep, sweep
+from beamswarm.sweeps import SweepError, gap_control_variate, joint_gap_test, load_sweep, point_seed, run_sweep, sweep
 from conftest import scenario_model
 
 ALPHA = 0.01   # family-wise level of the statistical checks in this module (Bonferroni within each test)
@@ -166,8 +166,8 @@ def test_default_batch_keeps_the_paths(root):
     engine's path budget; one batch at N = 5 runs and keeps its paths. A sweep that fits in one
     batch keeps batch_size = replicates (its numbers unchanged)."""
     from beamswarm.policy import resolve_policy
-    from beamswarm.sweep import PATH_BUDGET, SweepPlan
-    from beamswarm.sweep.core import run_batch
+    from beamswarm.sweeps import PATH_BUDGET, SweepPlan
+    from beamswarm.sweeps.core import run_batch
 
     model = scenario_model("paper")
     plan = SweepPlan.make(agents="5,20,100", replicates=1000, steps=2000, seed=9, policy="mfg", n_states=model.n)
@@ -184,7 +184,7 @@ def test_default_batch_keeps_the_paths(root):
 def test_path_budget_is_the_engines_rule():
     """The engine keeps the paths of exactly the batches within PATH_BUDGET (scalar model, n = 1,
     2001 grid points x 5 values: 419 replicates keep them, 420 do not)."""
-    from beamswarm.sweep import PATH_BUDGET
+    from beamswarm.sweeps import PATH_BUDGET
 
     model = scenario_model("scalar")
     cap = PATH_BUDGET // (2001 * (2 * model.n + 3))
@@ -202,7 +202,7 @@ def test_a_sweep_on_the_ring_is_the_rings(root, tmp_path, capsys):
     2.434 on the complete graph), the engine runs on the ring, and the gap is each replicate's cost minus
     the exact limit (no twins on a graph), unbiased: a z-test at alpha = 0.01, seed 8."""
     from beamswarm.cli import main
-    from beamswarm.compare import exact_reference
+    from beamswarm.comparison import exact_reference
     from beamswarm.model import load_scenario
 
     out = {}
@@ -231,7 +231,7 @@ def test_a_sweep_on_the_ring_is_the_rings(root, tmp_path, capsys):
 def test_a_folder_of_another_graph_is_refused(root, tmp_path):
     from beamswarm.model import load_scenario
     from beamswarm.network import NetworkSpec
-    from beamswarm.sweep import SweepError, run_sweep
+    from beamswarm.sweeps import SweepError, run_sweep
 
     model = load_scenario(root / "scenarios" / "paper.toml").model
     kw = dict(n_agents=[6], replicates=4, steps=4, out=tmp_path)
@@ -246,7 +246,7 @@ def test_a_time_varying_sweep_keeps_its_control_variate(root):
     """The control variate on the maneuver's schedules (coefficients on the grid, left point): unbiased
     (z-test against the exact gap, alpha 0.01, seed 5) and it still removes most of the variance."""
     from beamswarm.model import load_scenario
-    from beamswarm.sweep import sweep
+    from beamswarm.sweeps import sweep
 
     model = load_scenario(root / "scenarios" / "maneuver.toml").model
     t = sweep(model, n_agents=[10], replicates=300, steps=20, seed=5).table.iloc[0]

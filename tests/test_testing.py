@@ -16,9 +16,9 @@ from scipy import stats
 import beamswarm
 from beamswarm import compare
 from beamswarm.checks import JointTest, mean_check
-from beamswarm.compare import make_checks
+from beamswarm.comparison import make_checks
 from beamswarm.stats import fit_power_law, z_quantile
-from beamswarm.sweep import SweepPlan, SweepResult
+from beamswarm.sweeps import SweepPlan, SweepResult
 from beamswarm.testing import (assert_consistent, assert_exploitability_below, assert_gap_rate,
                                assert_mean_tracks_eta, binomial_count_interval, chi2_mean_test, consistency_p_values,
                                family_p_value, gap_rate_p_value, holm, holm_adjusted, mean_tests, power_two_sided_z,

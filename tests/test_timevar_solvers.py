@@ -23,7 +23,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from beamswarm.compare import compare
+from beamswarm.comparison import compare
 from beamswarm.errors import ModelError, ScenarioError
 from beamswarm.meanfield import METHODS, solve
 from beamswarm.meanfield.decoupling import RTOL

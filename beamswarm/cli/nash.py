@@ -27,7 +27,7 @@ def register(sub):
 
 def run(args) -> int:
     from ..nash import nash_scan
-    from ..sweep.core import parse_agents
+    from ..sweeps.core import parse_agents
 
     scenario = load(args.scenario)
     agents = parse_agents(args.agents)

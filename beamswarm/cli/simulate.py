@@ -60,7 +60,7 @@ def _setting(args_value, scenario, key, name):
 
 
 def run(args):
-    from ..compare import BEST_RESPONSE, compare, default_policy
+    from ..comparison import BEST_RESPONSE, compare, default_policy
     from ..defaults import simulation_steps
 
     scenario = load(args.scenario)

@@ -25,7 +25,7 @@ def register(sub):
 
 
 def run_study_cmd(args) -> int:
-    from ..sweep.study import load_study, run_study, write_study_figures
+    from ..sweeps.study import load_study, run_study, write_study_figures
 
     study = load_study(args.study)
     with cluster_client(args) as client:

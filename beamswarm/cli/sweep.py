@@ -68,7 +68,7 @@ def cluster_client(args):
     except ImportError as exc:
         raise BeamswarmError(f"{flag} needs dask.distributed, which is not installed ({exc.name} is missing): "
                              f"install the extra, pip install 'beamswarm[distributed]'") from None
-    from ..sweep.cluster import connect
+    from ..sweeps.cluster import connect
 
     return connect(workers=args.workers, scheduler=args.scheduler, scheduler_file=args.scheduler_file,
                    threads=args.threads, timeout=args.connect_timeout)
@@ -76,7 +76,7 @@ def cluster_client(args):
 
 def run_sweep_cmd(args) -> int:
     from ..defaults import simulation_steps
-    from ..sweep import run_sweep
+    from ..sweeps import run_sweep
 
     scenario = load(args.scenario)
     with cluster_client(args) as client:
@@ -99,14 +99,14 @@ def _plot(result, folder):
     import matplotlib
 
     matplotlib.use("Agg")
-    from ..sweep import write_figures
+    from ..sweeps import write_figures
 
     for path in write_figures(result, folder):
         print(f"figure: {path}")
 
 
 def run_plot(args) -> int:
-    from ..sweep import open_sweep
+    from ..sweeps import open_sweep
 
     _plot(open_sweep(args.folder), args.folder)
     return 0

@@ -13,8 +13,6 @@ reproducibility).
 """
 
 import importlib
-import sys
-import types
 
 __all__ = ["simulate", "check_size", "SimulationResult", "SimulationNoise", "concat_results", "CHUNK", "DEFAULT_STEPS"]
 
@@ -23,7 +21,7 @@ __all__ = ["simulate", "check_size", "SimulationResult", "SimulationNoise", "con
 _EXPORTS = {
     "._rng": ("CHUNK",),
     ".result": ("SimulationResult", "concat_results"),
-    ".simulate": ("DEFAULT_STEPS", "SimulationNoise", "check_size", "simulate"),
+    ".simulation": ("DEFAULT_STEPS", "SimulationNoise", "check_size", "simulate"),
 }
 _ORIGIN = {name: module for module, names in _EXPORTS.items() for name in names}
 
@@ -39,15 +37,3 @@ def __getattr__(name):
 def __dir__():
     return sorted(set(globals()) | set(__all__))
 
-
-class _Package(types.ModuleType):
-    """The package's module type: the function ``simulate`` keeps its name when Python binds
-    the submodule ``beamswarm.engine.simulate`` onto the package at its first import."""
-
-    def __setattr__(self, name, value):
-        if name in _ORIGIN and isinstance(value, types.ModuleType):
-            return
-        super().__setattr__(name, value)
-
-
-sys.modules[__name__].__class__ = _Package

@@ -53,7 +53,7 @@ from ..policy import build_policy
 from . import _kernels, _normal
 from ._normal import fill_standard_normal, lanes_state, sfc64_state
 from ._rng import CHUNK
-from .simulate import simulate
+from .simulation import simulate
 
 DEFAULT_AGENTS = BENCH_AGENTS
 #: Interaction graphs benchmarked beside the complete graph, and at which N.

@@ -20,7 +20,7 @@ Derivations: docs/finite_n.md.
 """
 
 from .chaos import exact_chaos
-from .best_response import BestResponse, best_response, exploitability
+from .deviation import BestResponse, best_response, exploitability
 from .moments import METHODS, ExactCost, exact_cost, gaussian_attenuation
 from .policy_offsets import OffsetError, offset_error
 from .social import SocialOptimum, price_of_anarchy, social_optimum

@@ -5,7 +5,7 @@ the exact finite-N moments and costs at the run's ``dt`` (the exact expectation 
 estimator the engine computes) and in continuous time, the same at ``N = inf``, the
 exploitability, agent 0's exact best response when it deviates and the chaos distance with
 coupling. Every entry point that sets Monte Carlo beside exact theory (``compare``, sweeps, link
-reports and studies) takes its exact values from here; :func:`beamswarm.compare.exact_reference`
+reports and studies) takes its exact values from here; :func:`beamswarm.comparison.exact_reference`
 is this function.
 
 :func:`euler_rounding_tolerance` bounds the floating-point difference between the engine's and
@@ -117,8 +117,8 @@ def exact_reference(model, policy, *, n_agents, steps, deviator=None, exploitabi
     from dataclasses import replace
 
     from ..network import as_network
-    from .best_response import best_response
-    from .best_response import exploitability as eps_of
+    from .deviation import best_response
+    from .deviation import exploitability as eps_of
     from .chaos import exact_chaos
     from .moments import exact_cost
 

@@ -29,7 +29,7 @@ from ..errors import SolverError
 from . import _equations as eq
 from ..model.timevar import point
 
-#: Status codes of the iterative methods (see :mod:`beamswarm.meanfield.solve`).
+#: Status codes of the iterative methods (see :mod:`beamswarm.meanfield.solver`).
 STATUS_CONVERGED = 0
 STATUS_MAX_ITERATIONS = 1
 STATUS_STALLED = 2

@@ -10,7 +10,7 @@ import numpy as np
 from ..model import LQModel
 from ..model.timevar import is_time_varying
 from ..tables import LongTable
-from .solve import MeanFieldSolution, solve
+from .solver import MeanFieldSolution, solve
 
 
 def state_blocks(model) -> list[list[int]]:

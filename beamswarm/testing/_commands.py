@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import shlex
 
-from ..compare import BEST_RESPONSE
+from ..comparison import BEST_RESPONSE
 from ..policy import POLICIES
 
 

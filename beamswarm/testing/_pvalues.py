@@ -153,7 +153,7 @@ def power_two_sided_z(shift: float, alpha: float) -> float:
 # --------------------------------------------------------------------------- what the results carry
 def consistency_p_values(comparison) -> dict:
     """``{check label: p-value}`` of every Monte Carlo quantity of a
-    :class:`beamswarm.compare.Comparison` against its exact value at the run's ``dt``
+    :class:`beamswarm.comparison.Comparison` against its exact value at the run's ``dt``
     (NaN: the check is not testable)."""
     return {c.label: float(c.p_value) for c in comparison.checks}
 
@@ -238,7 +238,7 @@ def _normal_law(fit) -> bool:
 def gap_rate_p_value(result, order: float = -1.0) -> float:
     """Two-sided p-value of ``H0: slope = order`` for the gap fit ``|gap| ~ c N^slope``.
 
-    ``result`` is a :class:`beamswarm.sweep.SweepResult` (its ``gap_fit``) or a
+    ``result`` is a :class:`beamswarm.sweeps.SweepResult` (its ``gap_fit``) or a
     :class:`beamswarm.stats.PowerLawFit`. With ``t = (slope - order) / se(slope)``, the p-value
     is ``P(|T| >= |t|)`` under the fit's law (:func:`slope_quantile`); the fit's ``1 - alpha``
     interval covers ``order`` exactly when ``p >= alpha``.

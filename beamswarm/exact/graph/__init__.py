@@ -43,7 +43,7 @@ spectral projectors of ``W``) form a closed controlled system of size ``p n``:
 (the complete graph gives the ``(x^0, m)`` system of docs/finite_n.md).
 """
 
-from .best_response import GraphBestResponse, GraphExploitability, graph_best_response, graph_exploitability
+from .deviation import GraphBestResponse, GraphExploitability, graph_best_response, graph_exploitability
 from .cost import check_graph_theory, graph_exact_cost
 from ._result import GraphExactCost
 from ._spectrum import CLUSTER_TOL, DENSE_LIMIT, GRAPH_METHODS, circulant_row

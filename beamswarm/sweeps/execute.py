@@ -1,7 +1,7 @@
 """Running a sweep's units of work: in this process, on any executor, or on a dask cluster.
 
 A unit ``(N, b)`` of a sweep is a pure function of (model, policy, plan, N, b)
-(:func:`beamswarm.sweep.core.compute_unit`); it returns its batch's arrays and nothing else. So
+(:func:`beamswarm.sweeps.core.compute_unit`); it returns its batch's arrays and nothing else. So
 where it runs does not change its numbers, and the caller combines the arrays by key, never by
 completion order: the table is bitwise identical for any number of workers and any order of
 completion. Three ways to run them, one generator (:func:`run_units`):
@@ -11,13 +11,13 @@ completion. Three ways to run them, one generator (:func:`run_units`):
   :class:`~concurrent.futures.ProcessPoolExecutor`, ``distributed.Client.get_executor()``,
   ``mpi4py.futures.MPIPoolExecutor``; a failed unit is submitted again up to ``retries`` times;
 * on a ``distributed.Client`` (``client=``): each unit is a task with a stable key
-  (:func:`~beamswarm.sweep.core.unit_key`), ``retries`` passed to the scheduler, results
+  (:func:`~beamswarm.sweeps.core.unit_key`), ``retries`` passed to the scheduler, results
   collected with ``distributed.as_completed``; the workers are warmed first (numba compiled
-  once per worker process, :mod:`beamswarm.sweep.cluster`). A worker lost mid-run costs only
+  once per worker process, :mod:`beamswarm.sweeps.cluster`). A worker lost mid-run costs only
   its running tasks, which the scheduler runs again on another worker.
 
 A unit that still fails (a model that blows up, retries exhausted, a task whose workers all
-died) ends the run with one :class:`~beamswarm.sweep.core.SweepError` naming the unit; the units
+died) ends the run with one :class:`~beamswarm.sweeps.core.SweepError` naming the unit; the units
 not yet finished are cancelled. dask is imported only on the client path.
 """
 
@@ -39,7 +39,7 @@ def run_units(model, policy, plan: SweepPlan, units, *, executor=None, client=No
     model : LQModel
     policy : AffinePolicy or str
         ``resolve_policy(model, plan.policy)``, used here; workers resolve ``plan.policy`` themselves
-        (once per process, :func:`~beamswarm.sweep.core.worker_policy`); a Nash policy's name, resolved
+        (once per process, :func:`~beamswarm.sweeps.core.worker_policy`); a Nash policy's name, resolved
         at each unit's N.
     plan : SweepPlan
     units : list of (int, int)
@@ -156,8 +156,8 @@ def _work(plan, N, b) -> int:
 
 def sweep(model, policy=None, *, n_agents, replicates, steps=None, seed=0, batch_size=None, threads=1,
           progress=None, executor=None, client=None, retries=0, network=None, _delay=None):
-    """Run an N-sweep and return its :class:`~beamswarm.sweep.SweepResult` (nothing is written; see
-    :func:`beamswarm.sweep.run_sweep`).
+    """Run an N-sweep and return its :class:`~beamswarm.sweeps.SweepResult` (nothing is written; see
+    :func:`beamswarm.sweeps.run_sweep`).
 
     Parameters
     ----------
@@ -174,9 +174,9 @@ def sweep(model, policy=None, *, n_agents, replicates, steps=None, seed=0, batch
     steps : int, optional
         Euler steps (default :data:`beamswarm.defaults.SIMULATION_STEPS`).
     seed : int
-        Base seed; batch ``b`` of ``N`` runs with :func:`~beamswarm.sweep.point_seed` ``(seed, N, b)``.
+        Base seed; batch ``b`` of ``N`` runs with :func:`~beamswarm.sweeps.point_seed` ``(seed, N, b)``.
     batch_size : int, optional
-        Replicates per unit of work (default :func:`~beamswarm.sweep.core.default_batch_size`: all
+        Replicates per unit of work (default :func:`~beamswarm.sweeps.core.default_batch_size`: all
         of them when their mean paths fit the memory budget, else the fewest equal batches that fit).
     threads : int
         Engine threads per unit (results do not depend on it).
@@ -185,7 +185,7 @@ def sweep(model, policy=None, *, n_agents, replicates, steps=None, seed=0, batch
     executor : concurrent.futures.Executor, optional
         Run the units on it (a process pool, ``Client.get_executor()``, ``mpi4py.futures``).
     client : distributed.Client, optional
-        Run the units as tasks of a dask cluster (:func:`beamswarm.sweep.cluster.connect`).
+        Run the units as tasks of a dask cluster (:func:`beamswarm.sweeps.cluster.connect`).
     retries : int
         Further attempts of a failed unit.
     network : NetworkSpec, Network or adjacency, optional

@@ -390,13 +390,13 @@ def run_sweep(model, *, n_agents, replicates, out, policy=None, steps=None, seed
               network=None, _after_batch=None, _delay=None):
     """Run (or resume) an N-sweep into the folder ``out``; returns its :class:`SweepResult`.
 
-    The same as :func:`beamswarm.sweep.sweep` (``executor=``, ``client=``, ``retries=`` as
+    The same as :func:`beamswarm.sweeps.sweep` (``executor=``, ``client=``, ``retries=`` as
     there), with every finished batch written to ``out/points`` as it arrives, whatever worker
     computed it, and the table ``out/sweep.csv`` rebuilt after each one; rerunning resumes, in
     this mode or any other (the batches are the same whoever computed them). Only this process
     writes to ``out``: workers need no access to it. ``scenario_text`` (and ``scenario_path``)
     record where the model came from; ``network`` is the interaction graph (as in
-    :func:`beamswarm.sweep.sweep`; recorded in ``sweep.json`` and in every batch). Every setting is
+    :func:`beamswarm.sweeps.sweep`; recorded in ``sweep.json`` and in every batch). Every setting is
     validated before anything is created.
     """
     from ..defaults import simulation_steps

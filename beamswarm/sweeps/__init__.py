@@ -1,6 +1,6 @@
 """N-sweeps: in memory (:func:`sweep`) or into a resumable folder (:func:`run_sweep`), with the
 variance-reduced gap estimator; units of work run here, on any executor or on a dask cluster
-(``executor=``, ``client=``; :func:`beamswarm.sweep.cluster.connect`) with identical numbers; and
+(``executor=``, ``client=``; :func:`beamswarm.sweeps.cluster.connect`) with identical numbers; and
 parameter studies (:func:`run_study`)."""
 
 from .core import (COLUMNS, GAP_METHOD, PATH_BUDGET, PointPaths, SweepError, SweepPlan, SweepResult,

@@ -1,6 +1,6 @@
 """dask.distributed for sweeps: connecting to a cluster (or starting a local one), warming workers.
 
-Imported only on the client path (:func:`beamswarm.sweep.execute.run_units` with ``client=``,
+Imported only on the client path (:func:`beamswarm.sweeps.execute.run_units` with ``client=``,
 the CLI's ``--workers/--scheduler/--scheduler-file``): ``import beamswarm`` never imports dask.
 
 Numba on workers
@@ -118,7 +118,7 @@ def connect(*, workers: int | None = None, scheduler: str | None = None, schedul
     The local cluster has single-threaded worker processes (``processes=True,
     threads_per_worker=1``), no dashboard, and ``NUMBA_NUM_THREADS=threads`` on each worker.
     A scheduler that cannot be reached within ``timeout`` seconds is a one-line
-    :class:`~beamswarm.sweep.SweepError`. Closes what it opened on exit.
+    :class:`~beamswarm.sweeps.SweepError`. Closes what it opened on exit.
     """
     import dask
     from distributed import Client, LocalCluster

@@ -9,7 +9,7 @@ A study file (TOML) names a scenario, the fields to vary and the sweep's setting
     steps = 100                    # ? (default: the scenario's [run] steps, else 1000)
     seed = 1                       # ? (default 0)
     policy = "mfg"                 # ? (default "mfg")
-    batch_size = 100               # ? (default: the sweep's rule, beamswarm.sweep.default_batch_size)
+    batch_size = 100               # ? (default: the sweep's rule, beamswarm.sweeps.default_batch_size)
 
     [[vary]]                       # one or more
     field = "cost.Qbar"            # a dotted key of the scenario's TOML data (any field it has)
@@ -25,7 +25,7 @@ values are applied to the scenario's TOML data before the model is built
 scenario file). Layout of ``DIR``::
 
     study.json              the study's settings and its points (index, values)
-    points/p<i>/            point i's sweep store (beamswarm.sweep.run_sweep): resumable
+    points/p<i>/            point i's sweep store (beamswarm.sweeps.run_sweep): resumable
     study.csv               one row per (point, N)
     poa_vs_<field>.png, gap_slope_vs_<field>.png   the figures (write_study_figures)
 
@@ -129,7 +129,7 @@ class Study:
 
     def check_point(self, values):
         """The point's scenario (validated) and its sweep's plan, checked against the memory budget
-        (:func:`beamswarm.sweep.core.check_plan_size`); errors name the point."""
+        (:func:`beamswarm.sweeps.core.check_plan_size`); errors name the point."""
         from ..defaults import simulation_steps
         from .core import SweepPlan, check_plan_size
 
@@ -288,7 +288,7 @@ def run_study(study, out, *, executor=None, client=None, retries=0, threads=1, p
     """Run (or resume) a parameter study into the folder ``out``; returns its :class:`StudyResult`.
 
     ``study`` is a :class:`Study` or a study file's path. Points run one after the other, each
-    point's batches on ``executor``/``client`` as in :func:`beamswarm.sweep.run_sweep` (into
+    point's batches on ``executor``/``client`` as in :func:`beamswarm.sweeps.run_sweep` (into
     ``out/points/p<i>``); ``out/study.csv`` is rewritten after each point.
     """
     import pandas as pd

@@ -99,7 +99,7 @@ class MeanFieldSolution:
     J_parts : dict
         ``mean``, ``idiosyncratic`` and ``common`` parts of ``J``.
     iterations, differences, residual, status, success, message
-        As in the solver contract (:mod:`beamswarm.meanfield.solve`).
+        As in the solver contract (:mod:`beamswarm.meanfield.solver`).
     state_names : tuple of str
         The model's state names (components of ``eta`` and ``chi``).
     info : dict

@@ -4,9 +4,9 @@ A sweep is a set of *units of work* ``(N, b)``: batch ``b`` of ``batch_size`` re
 ``N`` agents, run with synchronous coupling and the engine seed :func:`point_seed` ``(seed, N,
 b)``. A unit's numbers are a pure function of (model, policy, N, b, seed, steps), so they do not
 depend on which other units ran, in what order, or where; a point's row is built from its
-batches in batch order. :func:`beamswarm.sweep.sweep` runs the units (here, on an executor or
-on a dask cluster: :mod:`beamswarm.sweep.execute`) and returns a :class:`SweepResult`;
-:mod:`beamswarm.sweep.store` wraps the same units with a folder that keeps each finished batch
+batches in batch order. :func:`beamswarm.sweeps.sweep` runs the units (here, on an executor or
+on a dask cluster: :mod:`beamswarm.sweeps.execute`) and returns a :class:`SweepResult`;
+:mod:`beamswarm.sweeps.store` wraps the same units with a folder that keeps each finished batch
 (resume, plots).
 
 Batch size
@@ -447,7 +447,7 @@ class ExactColumns:
 
     def __call__(self, N: int) -> dict:
         if N not in self._cache:
-            from ..compare import exact_reference
+            from ..comparison import exact_reference
 
             net = None if self.plan is None else self.plan.network_at(N)
             ref = exact_reference(self.model, self.policy_at(N), n_agents=N, steps=self.steps,
