@@ -38,7 +38,7 @@ def main(argv=None) -> int:
     from beamswarm.sweeps.cluster import connect
 
     model = load_scenario(args.scenario).model
-    kw = dict(n_agents=args.agents, replicates=args.replicates, steps=args.steps, seed=1, batch_size=args.batch_size)
+    kw = dict(n_agents=args.agents, replicates=args.replicates, steps=args.steps, rng=1, batch_size=args.batch_size)
     print(f"load average before: {os.getloadavg()[0]:.2f} (cores: {os.cpu_count()})", flush=True)
     sweep(model, n_agents=[2], replicates=2, steps=2)          # compile here first (the workers warm up too)
     t0 = time.perf_counter()
@@ -58,7 +58,7 @@ def main(argv=None) -> int:
               f"tables identical: {parallel.equals(serial)}", flush=True)
         if not args.skip_large:
             t0 = time.perf_counter()
-            big = sweep(model, client=client, n_agents=[args.large_agents], replicates=1000, steps=100, seed=1,
+            big = sweep(model, client=client, n_agents=[args.large_agents], replicates=1000, steps=100, rng=1,
                         batch_size=250).table.iloc[0]
             t_big = time.perf_counter() - t0
             half = z_quantile(0.95) * big["gap_stderr"]

@@ -43,7 +43,7 @@ def main(argv=None):
     t0 = time.perf_counter()
     scenario = load_scenario(args.scenario)
     result = run_sweep(scenario.model, n_agents=args.agents, replicates=args.replicates, out=out,
-                       steps=simulation_steps(args.steps, scenario), seed=args.seed, policy=args.policy,
+                       steps=simulation_steps(args.steps, scenario), rng=args.seed, policy=args.policy,
                        threads=args.threads, scenario_path=args.scenario, scenario_text=scenario.text)
     wall = time.perf_counter() - t0
     table = result.table

@@ -60,7 +60,7 @@ def paper_sweep(size):
     from beamswarm.sweeps import sweep
 
     model = load_scenario(SCENARIOS / "paper.toml").model
-    result = sweep(model, "mfg", seed=1, **SIZES[size]["sweep"])
+    result = sweep(model, "mfg", rng=1, **SIZES[size]["sweep"])
     figs = plot_sweep(result)
     for name, fig in figs.items():
         if name not in ("gap_vs_N", "cost_vs_N"):

@@ -78,7 +78,7 @@ def run_study(scenario, *, sizes, policy="mfg", p=0.2, log_degree=2.0, ring_degr
                 from beamswarm.comparison import compare
 
                 cmp = compare(model, policy, n_agents=N, replicates=mc_replicates, steps=mc_steps, rng=seed,
-                              threads=threads, network=net, exploitability=False)
+                              threads=threads, network=net, exploitability="none")
                 res = cmp.simulation
                 J_euler = cmp.reference.discrete.J_population   # the exact Euler expectation at mc_steps
                 row.update({"gap_exact_euler": J_euler - J_inf_d, "mc_gap": res.cost_mean - J_inf_d,

@@ -181,7 +181,7 @@ def main(argv=None):
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     study = link_study(load_scenario(args.scenario).model, policies, n_agents=args.agents, replicates=args.replicates,
-                       steps=args.steps, seed=args.seed, tau=args.threshold, threads=args.threads)
+                       steps=args.steps, rng=args.seed, tau=args.threshold, threads=args.threads)
     df = study.table(ALPHA)
     df.insert(0, "scenario", Path(args.scenario).stem)
     df.to_csv(out / "table.csv", index=False)

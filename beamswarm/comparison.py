@@ -252,8 +252,8 @@ class Comparison:
                          f"(continuous; J^N above is their mean)")
         if ref.exploitability is not None:
             over = " max over agents" if ref.on_graph else ""
-            lines.append(f"exploitability    {ref.exploitability:.6g} (eps_N{over}, continuous), "
-                         f"{ref.exploitability_discrete:.6g} (at dt)"
+            at_dt = "" if ref.exploitability_discrete is None else f", {ref.exploitability_discrete:.6g} (at dt)"
+            lines.append(f"exploitability    {ref.exploitability:.6g} (eps_N{over}, continuous){at_dt}"
                          + (f"; mean over agents {ref.exploitability_mean:.6g}" if ref.on_graph else ""))
         if ref.exploitability_note:
             lines.append(f"note: {ref.exploitability_note}")
@@ -361,7 +361,7 @@ def make_checks(model, res, ref: ExactReference, *, alpha=DEFAULT_ALPHA, tau=Non
 
 def compare(model, policy=None, *, n_agents, replicates, steps=None, rng=None, deviator=None, coupling=False,
             threads=1, alpha=DEFAULT_ALPHA, save_every=None, progress=False, tau=None, snr_db=None, network=None,
-            exploitability=True, sampler=SAMPLER) -> Comparison:
+            exploitability="both", sampler=SAMPLER) -> Comparison:
     """Run the Monte Carlo engine and set it beside the exact finite-N theory.
 
     Parameters
@@ -375,8 +375,8 @@ def compare(model, policy=None, *, n_agents, replicates, steps=None, rng=None, d
         ``N >= 2`` agents, ``R >= 2`` independent replicates (standard errors need two).
     steps : int, optional
         Euler steps (default :data:`beamswarm.defaults.SIMULATION_STEPS`).
-    rng : None, int or numpy.random.Generator
-        Seed of the run (SPEC 7); the integer seed used is in ``simulation.seed``.
+    rng : None, int, numpy.random.SeedSequence or numpy.random.Generator
+        Seed of the run (:func:`beamswarm.seeding.resolve_seed`); the integer seed used is in ``simulation.seed``.
     deviator : str or AffinePolicy, optional
         Agent 0's policy; ``"best-response"`` is its exact best response at the run's ``dt``.
     coupling : bool
@@ -398,8 +398,10 @@ def compare(model, policy=None, *, n_agents, replicates, steps=None, rng=None, d
         The interaction graph (drawn at ``n_agents``), passed to the engine and to the exact
         theory (:func:`beamswarm.exact.graph_exact_cost` when it is not complete); ``coupling``
         and ``deviator="best-response"`` need the complete graph.
-    exploitability : bool
-        Also compute the exploitability of MFG policies (on a network: every agent's, when
+    exploitability : {"both", "continuous", "none"}
+        The exploitability of MFG policies in continuous time and at ``dt`` (default), in
+        continuous time only, or not at all (:data:`beamswarm.exact.EXPLOITABILITY`, as in
+        :func:`beamswarm.exact.exact_reference`; on a network: every agent's, when
         ``N n <= GRAPH_EXPLOITABILITY_LIMIT``).
     sampler : {"lanes", "sfc64"}
         The engine's normal sampler (:func:`beamswarm.engine.simulate`).
@@ -446,7 +448,7 @@ def compare(model, policy=None, *, n_agents, replicates, steps=None, rng=None, d
             raise ModelError(f"tau: the link checks need the complete graph's exact law of theta, not the "
                              f"interaction network '{net.label}'")
     ref = exact_reference(model, pop, n_agents=n_agents, steps=steps, deviator=deviator, network=net,
-                          exploitability="both" if exploitability else "none", coupling=coupling)
+                          exploitability=exploitability, coupling=coupling)
     dev = ref.best_response.policy if ref.best_response is not None else deviator
     res = simulate(model, pop, n_agents=n_agents, replicates=replicates, steps=steps, rng=rng, threads=threads,
                    coupling=coupling, deviator=dev, progress=progress, save_every=save_every, network=net,

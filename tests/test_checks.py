@@ -178,14 +178,14 @@ def test_large_r_keeps_the_theta_and_power_checks():
     kept and their exact variances do not need the paths; on a graph they use the per-replicate values at
     T, which the engine now keeps whatever R."""
     md = paper_model()
-    c = compare(md, "mfg", n_agents=2, replicates=12_000, steps=50, rng=5, exploitability=False)
+    c = compare(md, "mfg", n_agents=2, replicates=12_000, steps=50, rng=5, exploitability="none")
     assert c.simulation.theta_sq_paths is None                       # the paths were dropped
     assert [ch.quantity for ch in c.checks] == ["cost", "mean_T", "mean_T", "theta_sq_T", "power_T"]
     assert all(ch.testable for ch in c.checks) and c.consistent, c.joint.summary()
     from beamswarm.network import NetworkSpec
 
     g = compare(md, "mfg", n_agents=4, replicates=12_000, steps=50, rng=5, network=NetworkSpec(kind="ring", degree=2),
-                exploitability=False)
+                exploitability="none")
     assert g.simulation.theta_sq_paths is None and g.simulation.theta_sq_T_replicates.shape == (12_000,)
     assert {"theta_sq_T", "power_T"} <= {ch.quantity for ch in g.checks}
 

@@ -25,7 +25,7 @@ from conftest import ROOT, scenario_model
 distributed = pytest.importorskip("distributed")
 
 SCALAR = ROOT / "scenarios" / "scalar.toml"
-KW = dict(n_agents=[2, 3, 5], replicates=12, steps=10, seed=3, batch_size=6)
+KW = dict(n_agents=[2, 3, 5], replicates=12, steps=10, rng=3, batch_size=6)
 ARGS = ["--agents", "2,3,5", "--replicates", "12", "--steps", "10", "--seed", "3", "--batch-size", "6"]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT), "NUMBA_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
 
@@ -131,7 +131,7 @@ def test_two_workers_identical_to_serial_in_any_completion_order(cluster, refere
     """2 workers over tcp, units delayed so they finish out of order: sweep.csv byte-identical to
     the serial one; the in-memory sweep on the client and on Client.get_executor() agree too."""
     model = scenario_model("scalar")
-    plan = SweepPlan.make(agents=KW["n_agents"], replicates=12, steps=10, seed=3, policy="mfg", batch_size=6)
+    plan = SweepPlan.make(agents=KW["n_agents"], replicates=12, steps=10, rng=3, policy="mfg", batch_size=6)
     order = []
     run_sweep(model, out=tmp_path / "c", client=cluster.client, _delay=_shuffling_delay(plan),
               _after_batch=lambda N, b: order.append((N, b)), **KW)

@@ -418,8 +418,8 @@ def test_link_study_pairs_joint_test_and_verdicts():
     is the joint test's), verdicts follow the signs."""
     alpha, seed = 0.01, 8
     model = _azel()
-    study = link_study(model, ("mfg", "mfg-feedback"), n_agents=4, replicates=30, steps=10, seed=seed, tau=0.8,
-                       exploitability=False)
+    study = link_study(model, ("mfg", "mfg-feedback"), n_agents=4, replicates=30, steps=10, rng=seed, tau=0.8,
+                       exploitability="none")
     assert study.pairs() == [("mfg", "mfg-feedback")] and study.common_numbers and not study.eps_N
     df = study.table(alpha)
     rows = df.set_index(["policy", "quantity"])
@@ -441,9 +441,9 @@ def test_link_study_pairs_joint_test_and_verdicts():
         if v.quantity in ("cost", "rms_T", "outage_T") and v.exact != 0.0:
             assert v.worse == (v.exact > 0)
     with pytest.raises(ValueError, match="threshold"):
-        link_study(model, ("mfg",), n_agents=2, replicates=2, steps=2, seed=0, tau=1.5)
+        link_study(model, ("mfg",), n_agents=2, replicates=2, steps=2, rng=0, tau=1.5)
     with pytest.raises(ValueError, match="unknown"):
-        link_study(model, ("nash",), n_agents=2, replicates=2, steps=2, seed=0, tau=0.5)
+        link_study(model, ("nash",), n_agents=2, replicates=2, steps=2, rng=0, tau=0.5)
 
 
 def test_monte_carlo_link_values_need_final_states():

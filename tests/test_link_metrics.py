@@ -396,7 +396,7 @@ def test_the_link_report_is_compares_engine_run(name):
     checks), and its exact values come from the same exact reference."""
     model = scenario_model(name)
     kw = dict(n_agents=5, replicates=30, steps=20, rng=1)
-    cmp = compare(model, **kw, tau=0.5, snr_db=10.0, exploitability=False)
+    cmp = compare(model, **kw, tau=0.5, snr_db=10.0, exploitability="none")
     rep = link_report(model, **kw, tau=0.5, snr_db=10.0, time_points=3)
     for q in ("outage_T", "ber_T"):
         a, b = cmp.check(q), rep.check(q)

@@ -283,7 +283,7 @@ def test_monte_carlo_of_the_nash_policy():
         model = scenario_model(name)
         for N in (2, 10, 100):
             seed = 1000 + N + (7 if name == "shared_los" else 0)
-            cmp = compare(model, "nash", n_agents=N, replicates=R, steps=steps, rng=seed, exploitability=False)
+            cmp = compare(model, "nash", n_agents=N, replicates=R, steps=steps, rng=seed, exploitability="none")
             assert cmp.simulation.policy == "nash"
             # the exact value is the Nash equilibrium's own Euler expectation at this dt
             eq = nash_equilibrium(model, N, steps=steps)

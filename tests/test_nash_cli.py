@@ -20,7 +20,7 @@ RTOL = 1e-9
 def paper_sweep():
     from beamswarm.sweeps import sweep
 
-    return sweep(scenario_model("paper"), n_agents=[2, 4, 8], replicates=8, steps=10, seed=3)
+    return sweep(scenario_model("paper"), n_agents=[2, 4, 8], replicates=8, steps=10, rng=3)
 
 
 def test_sweep_rows_have_the_nash_columns(paper_sweep):
@@ -60,7 +60,7 @@ def test_a_sweep_of_the_nash_policy(tmp_path):
     from beamswarm.sweeps import open_sweep, run_sweep
 
     model = scenario_model("shared_los")
-    res = run_sweep(model, n_agents=[2, 6], replicates=24, steps=10, seed=11, policy="nash", out=tmp_path / "s")
+    res = run_sweep(model, n_agents=[2, 6], replicates=24, steps=10, rng=11, policy="nash", out=tmp_path / "s")
     t = res.table
     assert list(t["policy"]) == ["nash", "nash"]
     for _, r in t.iterrows():

@@ -21,7 +21,7 @@ from conftest import ROOT, scenario_model
 
 SCALAR = ROOT / "scenarios" / "scalar.toml"
 ARGS = ["--agents", "2,3", "--replicates", "6", "--steps", "5", "--seed", "4", "--batch-size", "3"]
-KW = dict(n_agents=[2, 3], replicates=6, steps=5, seed=4, batch_size=3)
+KW = dict(n_agents=[2, 3], replicates=6, steps=5, rng=4, batch_size=3)
 
 
 def sweep_cli(out, *extra, wait=True):
@@ -98,7 +98,7 @@ def test_batches_of_other_settings_are_refused(tmp_path):
     run_sweep(model, out=tmp_path, **KW)
     (tmp_path / "sweep.json").unlink()
     with pytest.raises(SweepError, match=r"other settings: seed 4 \(this sweep: 5\)"):
-        run_sweep(model, out=tmp_path, **{**KW, "seed": 5})
+        run_sweep(model, out=tmp_path, **{**KW, "rng": 5})
 
 
 def test_batches_of_another_sampler_are_refused(tmp_path):
@@ -356,7 +356,7 @@ def test_a_time_varying_model_sweeps_stores_and_resumes(tmp_path):
     from beamswarm.sweeps.store import model_from_json
 
     model = load_scenario(ROOT / "scenarios" / "maneuver.toml").model
-    kw = dict(n_agents=[2, 3], replicates=6, steps=6, seed=4, batch_size=3)
+    kw = dict(n_agents=[2, 3], replicates=6, steps=6, rng=4, batch_size=3)
     whole = run_sweep(model, out=tmp_path / "a", **kw).table
     stored = model_from_json(json.loads((tmp_path / "a" / "model.json").read_text()))
     assert model_fingerprint(stored) == model_fingerprint(model) != model_fingerprint(model.base)

@@ -19,7 +19,7 @@ ALPHA = 0.01   # family-wise level of the statistical checks in this module (Bon
 
 def test_interrupt_and_resume_gives_the_same_table(root, tmp_path):
     scen = scenario_model("scalar")
-    kw = dict(n_agents=[2, 3, 5], replicates=12, steps=10, seed=3, batch_size=6)
+    kw = dict(n_agents=[2, 3, 5], replicates=12, steps=10, rng=3, batch_size=6)
     run_sweep(scen, out=tmp_path / "whole", **kw)
 
     class Stop(Exception):
@@ -39,11 +39,11 @@ def test_interrupt_and_resume_gives_the_same_table(root, tmp_path):
 
 def test_point_independent_of_other_points(root, tmp_path):
     scen = scenario_model("scalar")
-    a = run_sweep(scen, n_agents=[5, 2], replicates=8, steps=10, seed=9, out=tmp_path / "a").table
-    b = run_sweep(scen, n_agents=[2], replicates=8, steps=10, seed=9, out=tmp_path / "b").table
+    a = run_sweep(scen, n_agents=[5, 2], replicates=8, steps=10, rng=9, out=tmp_path / "a").table
+    b = run_sweep(scen, n_agents=[2], replicates=8, steps=10, rng=9, out=tmp_path / "b").table
     assert a[a.N == 2].reset_index(drop=True).equals(b)
     # the in-memory sweep computes the same units: the same table, bit for bit
-    assert sweep(scen, n_agents=[5, 2], replicates=8, steps=10, seed=9).table.equals(a)
+    assert sweep(scen, n_agents=[5, 2], replicates=8, steps=10, rng=9).table.equals(a)
     assert point_seed(9, 2, 0) != point_seed(9, 5, 0) != point_seed(9, 2, 1)
 
 
@@ -153,7 +153,7 @@ def test_paper_sweep_resolves_the_gap(root, tmp_path, scenario):
     exact gap, and all points pass the Bonferroni joint test at family level 0.05; on the paper
     scenario and on its shared-LoS variant (common noise)."""
     table = sweep(scenario_model(scenario), n_agents=[2, 5, 10, 20, 50, 100, 200, 500, 1000],
-                  replicates=1000, steps=100, seed=1, threads=2).table
+                  replicates=1000, steps=100, rng=1, threads=2).table
     half = z_quantile(0.95) * table["gap_stderr"]
     assert np.all(half < 0.2 * table["gap_exact"].abs()), table[["N", "gap_mean", "gap_stderr", "gap_exact"]]
     joint = joint_gap_test(table, alpha=0.05)
@@ -170,15 +170,15 @@ def test_default_batch_keeps_the_paths(root):
     from beamswarm.sweeps.core import run_batch
 
     model = scenario_model("paper")
-    plan = SweepPlan.make(agents="5,20,100", replicates=1000, steps=2000, seed=9, policy="mfg", n_states=model.n)
+    plan = SweepPlan.make(agents="5,20,100", replicates=1000, steps=2000, rng=9, policy="mfg", n_states=model.n)
     assert (plan.batch_size, plan.batches) == (250, 4)
     assert plan.batch_size * 2001 * (2 * model.n + 3) <= PATH_BUDGET
     data = run_batch(model, resolve_policy(model, "mfg"), plan, 5, 0)
     assert data["cost"].shape == (250,) and np.all(np.isfinite(data["control_variate"]))
-    assert SweepPlan.make(agents=[2], replicates=1000, steps=100, seed=1, policy="mfg", n_states=2).batch_size == 1000
+    assert SweepPlan.make(agents=[2], replicates=1000, steps=100, rng=1, policy="mfg", n_states=2).batch_size == 1000
     # an explicit batch size that cannot keep its paths is refused before anything runs
     with pytest.raises(SweepError, match="at most 299"):
-        SweepPlan.make(agents=[5], replicates=1000, steps=2000, seed=9, policy="mfg", n_states=2, batch_size=300)
+        SweepPlan.make(agents=[5], replicates=1000, steps=2000, rng=9, policy="mfg", n_states=2, batch_size=300)
 
 
 def test_path_budget_is_the_engines_rule():
@@ -249,7 +249,7 @@ def test_a_time_varying_sweep_keeps_its_control_variate(root):
     from beamswarm.sweeps import sweep
 
     model = load_scenario(root / "scenarios" / "maneuver.toml").model
-    t = sweep(model, n_agents=[10], replicates=300, steps=20, seed=5).table.iloc[0]
+    t = sweep(model, n_agents=[10], replicates=300, steps=20, rng=5).table.iloc[0]
     z = (t["gap_mean"] - t["gap_exact"]) / t["gap_stderr"]
     assert abs(z) <= z_quantile(1 - ALPHA / 2), f"seed 5: maneuver gap z = {z:.2f}"
     assert t["gap_stderr"] < t["gap_naive_stderr"] / 10

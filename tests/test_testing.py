@@ -214,7 +214,7 @@ def synthetic_sweep(slope, *, noise=0.0, seed=0):
     rng = np.random.default_rng(seed)
     gap = 3.0 * N ** slope * np.exp(noise * rng.standard_normal(N.size))
     table = pd.DataFrame({"N": N.astype(int), "gap_mean": gap, "gap_stderr": np.maximum(noise, 1e-3) * gap})
-    plan = SweepPlan.make(agents=N.astype(int), replicates=50, steps=20, seed=seed, policy="mfg", batch_size=50)
+    plan = SweepPlan.make(agents=N.astype(int), replicates=50, steps=20, rng=seed, policy="mfg", batch_size=50)
     return SweepResult(table=table, plan=plan, state_names=("x1", "x2"))
 
 
@@ -246,7 +246,7 @@ def test_assert_gap_rate_passes_fails_and_names_the_command():
 
 def test_assert_gap_rate_on_a_real_sweep():
     """A small real N-sweep of the paper model: the gap falls like 1/N (the sweep resolves it)."""
-    s = beamswarm.sweep(paper_model(), "mfg", n_agents=[5, 10, 20, 40], replicates=60, steps=20, seed=3)
+    s = beamswarm.sweep(paper_model(), "mfg", n_agents=[5, 10, 20, 40], replicates=60, steps=20, rng=3)
     assert_gap_rate(s, order=-1, alpha=0.01)
 
 

@@ -81,7 +81,7 @@ def run_sweep_cmd(args) -> int:
     scenario = load(args.scenario)
     with cluster_client(args) as client:
         result = run_sweep(scenario.model, n_agents=args.agents, replicates=args.replicates, out=args.out,
-                           steps=simulation_steps(args.steps, scenario), seed=args.seed, policy=args.policy,
+                           steps=simulation_steps(args.steps, scenario), rng=args.seed, policy=args.policy,
                            batch_size=args.batch_size, threads=args.threads, scenario_path=args.scenario,
                            scenario_text=scenario.text, client=client, retries=args.retries,
                            network=scenario.network)

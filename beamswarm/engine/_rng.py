@@ -32,8 +32,6 @@ thread count and batch split are the same. The two samplers give different numbe
 
 from __future__ import annotations
 
-import numbers
-
 import numpy as np
 
 from ..errors import SimulationError
@@ -44,23 +42,6 @@ CHUNK = 2 ** 14
 
 #: numpy's counterpart of every stream's bit generator (same raw outputs from the same seed).
 BIT_GENERATOR = np.random.SFC64
-
-
-def resolve_seed(rng) -> int:
-    """The integer seed of a run (SPEC 7: ``None``, an int or a :class:`numpy.random.Generator`).
-
-    ``None`` draws fresh OS entropy; a Generator contributes one draw, so a seeded Generator
-    gives a reproducible run. The returned int is recorded in the result.
-    """
-    if rng is None:
-        return int(np.random.SeedSequence().entropy)
-    if isinstance(rng, np.random.Generator):
-        return int(rng.integers(0, 2 ** 63))
-    if isinstance(rng, numbers.Integral) and not isinstance(rng, bool):
-        if int(rng) < 0:
-            raise SimulationError(f"rng: expected a non-negative seed, got {rng!r}")
-        return int(rng)
-    raise SimulationError(f"rng: expected None, a non-negative int or a numpy Generator, got {rng!r}")
 
 
 def check_sampler(sampler) -> str:

@@ -62,7 +62,8 @@ from ..defaults import SAMPLER, SIMULATION_STEPS
 from ..errors import SimulationError
 from ..policy import resolve_policy
 from ._plan import _Plan
-from ._rng import check_sampler, resolve_seed
+from ..seeding import resolve_seed
+from ._rng import check_sampler
 from ..model.timevar import is_time_varying
 from ._graph_runner import GraphRunner, agent_cost_summary
 from ._runner import _check_status, _InjectedStreams, _RandomStreams, _run_chunked, _run_replicates, _Store
@@ -178,8 +179,8 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
         Independent replicates ``R >= 1`` in this call.
     steps : int, optional
         Euler steps ``n_steps`` on ``[0, T]`` (default :data:`DEFAULT_STEPS`).
-    rng : None, int or numpy.random.Generator
-        Seed (SPEC 7); the integer seed used is recorded in the result.
+    rng : None, int, numpy.random.SeedSequence or numpy.random.Generator
+        Seed (:func:`beamswarm.seeding.resolve_seed`); the integer seed used is recorded in the result.
     threads : int
         Worker threads; results are bitwise identical for any thread count.
     deviator : AffinePolicy or str, optional

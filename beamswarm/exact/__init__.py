@@ -24,7 +24,8 @@ from .deviation import BestResponse, best_response, exploitability
 from .moments import METHODS, ExactCost, exact_cost, gaussian_attenuation
 from .policy_offsets import OffsetError, offset_error
 from .social import SocialOptimum, price_of_anarchy, social_optimum
-from .reference import (BEST_RESPONSE, GRAPH_EXPLOITABILITY_AGENTS_LIMIT, GRAPH_EXPLOITABILITY_LIMIT, ExactReference,
+from .reference import (BEST_RESPONSE, EXPLOITABILITY, GRAPH_EXPLOITABILITY_AGENTS_LIMIT, GRAPH_EXPLOITABILITY_LIMIT,
+                        ExactReference, check_exploitability,
                         euler_rounding_tolerance, exact_reference, is_deterministic, run_rounding)
 from .graph import GraphBestResponse, GraphExactCost, GraphExploitability, graph_best_response, graph_exact_cost, graph_exploitability  # noqa: E501
 
@@ -36,6 +37,7 @@ __all__ = [
     "SocialOptimum", "social_optimum", "price_of_anarchy",
     "GraphExactCost", "graph_exact_cost", "GraphBestResponse", "graph_best_response", "GraphExploitability",
     "graph_exploitability",
-    "ExactReference", "exact_reference", "euler_rounding_tolerance", "is_deterministic", "run_rounding", "BEST_RESPONSE", "GRAPH_EXPLOITABILITY_LIMIT",
+    "ExactReference", "exact_reference", "EXPLOITABILITY", "check_exploitability",
+    "euler_rounding_tolerance", "is_deterministic", "run_rounding", "BEST_RESPONSE", "GRAPH_EXPLOITABILITY_LIMIT",
     "GRAPH_EXPLOITABILITY_AGENTS_LIMIT",
 ]

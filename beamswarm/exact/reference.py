@@ -103,6 +103,19 @@ class ExactReference:
         return self.continuous.J_population - self.limit_continuous.J_population
 
 
+#: The values of ``exploitability=`` (:func:`exact_reference`, :func:`beamswarm.compare`, the link
+#: study): ``eps_N`` continuous and at ``dt``, continuous only, or not at all.
+EXPLOITABILITY = ("both", "continuous", "none")
+
+
+def check_exploitability(value) -> str:
+    """``value`` if it is one of :data:`EXPLOITABILITY`, else a one-line :class:`ModelError`."""
+    if isinstance(value, str) and value in EXPLOITABILITY:
+        return value
+    hint = f" ({'both' if value else 'none'!r} for {value!r})" if isinstance(value, bool) else ""
+    raise ModelError(f"exploitability: expected 'both', 'continuous' or 'none'{hint}, got {value!r}")
+
+
 def exact_reference(model, policy, *, n_agents, steps, deviator=None, exploitability="both", coupling=False,
                     limit=None, network=None, continuous_times=None) -> ExactReference:
     """Exact values for a run (see :class:`ExactReference`).
@@ -122,8 +135,7 @@ def exact_reference(model, policy, *, n_agents, steps, deviator=None, exploitabi
     from .chaos import exact_chaos
     from .moments import exact_cost
 
-    if exploitability not in ("both", "continuous", "none"):
-        raise ModelError(f"exploitability: expected 'both', 'continuous' or 'none', got {exploitability!r}")
+    check_exploitability(exploitability)
 
     pop = resolve_policy(model, policy, n_agents=n_agents)
     net = None if network is None else as_network(network, n_agents)

@@ -108,7 +108,7 @@ def monte_carlo_states(model, policy, *, n_agents, replicates, steps, save_steps
     n_agents, replicates, steps : int
     save_steps : array_like of int
         Increasing step indices in ``0 .. steps``.
-    rng : None, int or numpy.random.Generator
+    rng : None, int, numpy.random.SeedSequence or numpy.random.Generator
         Seed of the run (the engine's streams: the same numbers as :func:`beamswarm.compare`'s run).
     threads : int
 
@@ -516,7 +516,7 @@ def link_report(model, policy=None, *, n_agents, replicates, steps, tau, snr_db,
     time_points : int, optional
         Save times (evenly spread steps, ``0`` and ``T`` included) for the paths and the time averages,
         at most ``steps + 1`` (default :data:`TIME_POINTS`, or every step when there are fewer).
-    rng : None, int or numpy.random.Generator
+    rng : None, int, numpy.random.SeedSequence or numpy.random.Generator
         Seed of the engine run (with the same sizes, the run of :func:`beamswarm.compare`).
     threads : int
     alpha : float

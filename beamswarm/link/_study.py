@@ -20,9 +20,10 @@ import numpy as np
 
 from ..checks import DEFAULT_ALPHA, JointTest, family_level, mean_check
 from ..errors import SimulationError
-from ..exact import exact_reference, run_rounding
+from ..exact import check_exploitability, exact_reference, run_rounding
 from ..exact import exploitability as exact_exploitability
 from ..policy import POLICIES
+from ..seeding import resolve_seed
 from ._estimate import Estimate, PathEstimate, mean_estimate
 from ._metrics import outage_threshold, time_average
 from ._moments import replicate_law
@@ -249,8 +250,8 @@ def _outage_values(model, run, tau):
     return outage_fraction(model, run.final_states, tau=tau)
 
 
-def link_study(model, policies=POLICIES, *, n_agents, replicates, steps, seed, tau, threads=1,
-               exploitability=True) -> LinkStudy:
+def link_study(model, policies=POLICIES, *, n_agents, replicates, steps, rng, tau, threads=1,
+               exploitability="continuous") -> LinkStudy:
     """Monte Carlo and exact values of every policy on one model, all runs with the same seed.
 
     Parameters
@@ -260,14 +261,17 @@ def link_study(model, policies=POLICIES, *, n_agents, replicates, steps, seed, t
         Some of :data:`beamswarm.POLICIES`.
     n_agents, replicates, steps : int
         ``N``, ``R`` and the Euler steps ``K`` (every step is saved).
-    seed : int
-        The seed of every run (common random numbers).
+    rng : int or numpy.random.SeedSequence
+        The seed of every run (common random numbers; :func:`beamswarm.seeding.resolve_seed`, a
+        Generator is refused: every run needs the same seed). Kept as ``seed``.
     tau : float
         Outage threshold on the power factor, ``0 < tau < 1``.
     threads : int
         Engine threads (the results do not depend on it).
-    exploitability : bool
-        Also compute the exact ``eps_N`` and ``eps_inf`` of every policy.
+    exploitability : str
+        ``"continuous"`` (default): also the exact ``eps_N`` and ``eps_inf`` of every policy in
+        continuous time; ``"none"``: not (the values of :func:`beamswarm.exact.exact_reference`'s
+        ``exploitability``; ``"both"``, at ``dt`` too, is not offered here).
 
     Raises
     ------
@@ -281,6 +285,10 @@ def link_study(model, policies=POLICIES, *, n_agents, replicates, steps, seed, t
         raise ValueError(f"policies: unknown {unknown}; expected some of {', '.join(POLICIES)}")
     from ..engine import simulate
 
+    if check_exploitability(exploitability) == "both":
+        raise ValueError("exploitability: expected 'continuous' or 'none' (a link study gives eps_N and eps_inf in "
+                         "continuous time), got 'both'")
+    seed = resolve_seed(rng, keyed=True, error=ValueError)
     t0 = time.perf_counter()
     runs, exact, exact_c, mc, exv, exc, eN, einf = {}, {}, {}, {}, {}, {}, {}, {}
     abserr = 0.0
@@ -297,7 +305,7 @@ def link_study(model, policies=POLICIES, *, n_agents, replicates, steps, seed, t
             link_values, outage = exact_link_values(model, ex, tau=tau)
             values[pol] = {"cost": ex.J_population, **link_values}
             abserr = max(abserr, outage.abserr)
-        if exploitability:
+        if exploitability == "continuous":
             eN[pol] = exact_exploitability(model, pol, n_agents=n_agents)
             einf[pol] = exact_exploitability(model, pol, n_agents=math.inf)
     shared = np.flatnonzero(np.array(model.shared, dtype=bool))

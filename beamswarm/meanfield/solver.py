@@ -327,7 +327,7 @@ SOLVERS = MappingProxyType({m.name: m for m in (
 METHODS = tuple(SOLVERS)
 
 
-def solve(model, *, concept: str, method: str = "decoupling", steps: int | None = None,
+def solve(model, concept: str, *, method: str = "decoupling", steps: int | None = None,
           damping: float | None = None, tol: float | None = None, max_iterations: int | None = None,
           raise_on_failure: bool = False) -> MeanFieldSolution:
     """Solve the mean field game (``concept="mfg"``) or control (``"mfc"``) problem.

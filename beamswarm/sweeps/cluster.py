@@ -43,7 +43,7 @@ class NumbaWarmup(WorkerPlugin):
         await asyncio.to_thread(self.warm)
 
     def warm(self):
-        plan = SweepPlan.make(agents=[2], replicates=2, steps=2, seed=0, policy=self.policy, batch_size=2)
+        plan = SweepPlan.make(agents=[2], replicates=2, steps=2, rng=0, policy=self.policy, batch_size=2)
         compute_unit(self.model, self.policy, plan, 2, 0, self.threads)
 
 

@@ -29,7 +29,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from ..defaults import SAMPLER
+from ..defaults import SAMPLER, SAMPLERS
 from ..errors import BeamswarmError
 from ..policy import NASH_POLICIES, POLICIES, resolve_policy
 from ..stats import fit_power_law, stderr, z_quantile
@@ -139,13 +139,21 @@ class SweepPlan:
     seed: int
     policy: str
     network: object = None
+    sampler: str = SAMPLER
 
     @classmethod
-    def make(cls, *, agents, replicates, steps, seed, policy, batch_size=None, n_states=None,
-             network=None) -> "SweepPlan":
+    def make(cls, *, agents, replicates, steps, rng, policy, batch_size=None, n_states=None,
+             network=None, sampler=SAMPLER) -> "SweepPlan":
         """A validated plan; ``batch_size=None`` takes :func:`default_batch_size` (which needs the
         model's state dimension ``n_states``). A given batch size whose paths exceed the budget
-        is refused when ``n_states`` is known. ``network``: see the class; a complete graph is None."""
+        is refused when ``n_states`` is known. ``network``: see the class; a complete graph is None.
+        ``rng``: an int or a SeedSequence (:func:`beamswarm.seeding.resolve_seed` with ``keyed``:
+        a Generator is refused), kept as the plan's integer ``seed``; ``sampler``: the engine's."""
+        from ..seeding import resolve_seed
+
+        seed = resolve_seed(rng, keyed=True, error=SweepError)
+        if sampler not in SAMPLERS:
+            raise SweepError(f"sampler: expected one of {', '.join(map(repr, SAMPLERS))}, got {sampler!r}")
         if policy not in POLICIES + NASH_POLICIES:
             raise SweepError(f"policy: expected one of {', '.join(POLICIES + NASH_POLICIES)}, got {policy!r}")
         replicates = int(replicates)
@@ -167,7 +175,7 @@ class SweepPlan:
                              f"paths; give a --batch-size of at most {cap}" if cap >= 2 else
                              f"steps: {steps} steps are too many to keep two replicates' mean paths; give fewer steps")
         return cls(agents=parse_agents(agents), replicates=replicates, batch_size=batch, steps=int(steps),
-                   seed=int(seed), policy=policy, network=sweep_network(network))
+                   seed=seed, policy=policy, network=sweep_network(network), sampler=sampler)
 
     @property
     def on_graph(self) -> bool:
@@ -269,12 +277,12 @@ def run_batch(model, policy, plan: SweepPlan, N: int, b: int, *, threads: int = 
     net = plan.network_at(N)
     if net is not None:
         res = simulate(model, policy, n_agents=N, replicates=R, steps=plan.steps, rng=point_seed(plan.seed, N, b),
-                       threads=threads, save_every=1, network=net)
+                       threads=threads, save_every=1, network=net, sampler=plan.sampler)
         return {"cost": res.cost, "gap_method": np.array(GRAPH_GAP_METHOD), "mean_T": res.mean_T,
                 "mean_avg": res.mean_avg, "mean_second": res.mean_second, "save_times": res.save_times,
                 "seed": np.array(res.seed)}
     res = simulate(model, policy, n_agents=N, replicates=R, steps=plan.steps, rng=point_seed(plan.seed, N, b),
-                   threads=threads, coupling=True, save_every=1)
+                   threads=threads, coupling=True, save_every=1, sampler=plan.sampler)
     if res.mean_paths is None:
         raise SweepError(f"batch_size: {R} replicates x {plan.steps + 1} steps are too many to keep the mean paths; "
                          f"give a smaller --batch-size")
@@ -324,7 +332,7 @@ def _hash_array(h, v) -> None:
 def unit_key(fingerprint: str, plan: SweepPlan, N: int, b: int) -> str:
     """A stable name for the unit ``(N, b)`` of ``plan`` on a model: the same unit, the same key, in
     any run; two sweeps of one model with other settings (seed, steps, ...) never share a key."""
-    settings = (plan.policy, plan.seed, plan.steps, plan.batch_size, plan.replicates, SAMPLER)
+    settings = (plan.policy, plan.seed, plan.steps, plan.batch_size, plan.replicates, plan.sampler)
     if plan.network is not None:
         settings += (repr(sorted(plan.network_record().items())),)
     settings = repr(settings).encode()

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 
+from ..defaults import SAMPLER
 from ..policy import NASH_POLICIES, default_policy, resolve_policy
 from .core import (ExactColumns, SweepError, SweepPlan, assemble, check_plan_size, compute_unit, model_fingerprint,
                    unit_key)
@@ -154,8 +155,8 @@ def _work(plan, N, b) -> int:
     return N * plan.batch_replicates(b) * plan.steps
 
 
-def sweep(model, policy=None, *, n_agents, replicates, steps=None, seed=0, batch_size=None, threads=1,
-          progress=None, executor=None, client=None, retries=0, network=None, _delay=None):
+def sweep(model, policy=None, *, n_agents, replicates, steps=None, rng=0, batch_size=None, threads=1,
+          progress=None, executor=None, client=None, retries=0, network=None, sampler=SAMPLER, _delay=None):
     """Run an N-sweep and return its :class:`~beamswarm.sweeps.SweepResult` (nothing is written; see
     :func:`beamswarm.sweeps.run_sweep`).
 
@@ -173,8 +174,10 @@ def sweep(model, policy=None, *, n_agents, replicates, steps=None, seed=0, batch
         Replicates per N (``>= 2``).
     steps : int, optional
         Euler steps (default :data:`beamswarm.defaults.SIMULATION_STEPS`).
-    seed : int
-        Base seed; batch ``b`` of ``N`` runs with :func:`~beamswarm.sweeps.point_seed` ``(seed, N, b)``.
+    rng : int or numpy.random.SeedSequence
+        Base seed (default 0; :func:`beamswarm.seeding.resolve_seed`, a Generator is refused: the
+        seeds are keyed per point and batch); batch ``b`` of ``N`` runs with
+        :func:`~beamswarm.sweeps.point_seed` ``(seed, N, b)``. Kept as the plan's ``seed``.
     batch_size : int, optional
         Replicates per unit of work (default :func:`~beamswarm.sweeps.core.default_batch_size`: all
         of them when their mean paths fit the memory budget, else the fewest equal batches that fit).
@@ -194,15 +197,17 @@ def sweep(model, policy=None, *, n_agents, replicates, steps=None, seed=0, batch
         replicate's cost minus the exact limit cost at the same dt (``gap_method``
         ``"cost-minus-exact-limit"``), the exact columns are the graph's exact theory
         (:func:`beamswarm.exact.graph_exact_cost`) and the chaos column is NaN.
+    sampler : str
+        The engine's normal sampler (:data:`beamswarm.defaults.SAMPLERS`; part of the settings).
 
     The table is bitwise identical for every choice of ``executor``/``client``, worker count and
     completion order.
     """
     from ..defaults import simulation_steps
 
-    plan = SweepPlan.make(agents=n_agents, replicates=replicates, steps=simulation_steps(steps), seed=seed,
+    plan = SweepPlan.make(agents=n_agents, replicates=replicates, steps=simulation_steps(steps), rng=rng,
                           policy=default_policy(model) if policy is None else policy, batch_size=batch_size,
-                          n_states=model.n, network=network)
+                          n_states=model.n, network=network, sampler=sampler)
     check_plan_size(model, plan)
     # a Nash policy is the equilibrium at each N: it travels by name and is solved per N
     pol = plan.policy if plan.policy in NASH_POLICIES else resolve_policy(model, plan.policy)

@@ -234,6 +234,7 @@ class Store:
                 time.sleep(0.02)
             fh.close()
             holder = holder or "another process"
+            self._made = []    # the folder is the holder's now: removing its lock or folders would break its run
             raise SweepError(f"--out {self.out} is in use by another sweep ({holder}); wait for it to finish "
                              f"or give another --out") from None
         fh.seek(0)
@@ -258,6 +259,10 @@ class Store:
         theirs = read_manifest(self.out) if path.exists() else None
         mine = dict(manifest)
         if theirs is not None:
+            if "sampler" in mine:
+                # a sweep.json written before the sampler was a setting: the default then (its batches
+                # carry their own sampler, and one with another is computed again)
+                theirs = {"sampler": SAMPLER, **theirs}
             keys = [k for k in mine if k not in ("agents", "scenario") and theirs.get(k) != mine[k]]
             if keys:
                 diff = ", ".join(f"{k}: {theirs.get(k)!r} != {mine[k]!r}" for k in keys)
@@ -382,12 +387,12 @@ def read_manifest(out) -> dict:
 def _batch_meta(plan: SweepPlan, fingerprint: str, N: int, b: int, network=None) -> dict:
     """A batch's metadata; ``network`` is the sweep's network record (None: the complete graph)."""
     return {"model_sha256": fingerprint, "policy": plan.policy, "seed": plan.seed, "N": N, "batch": b,
-            "replicates": plan.batch_replicates(b), "steps": plan.steps, "sampler": SAMPLER, "network": network}
+            "replicates": plan.batch_replicates(b), "steps": plan.steps, "sampler": plan.sampler, "network": network}
 
 
-def run_sweep(model, *, n_agents, replicates, out, policy=None, steps=None, seed=0, batch_size=None, threads=1,
+def run_sweep(model, policy=None, *, n_agents, replicates, out, steps=None, rng=0, batch_size=None, threads=1,
               scenario_text=None, scenario_path=None, progress=None, executor=None, client=None, retries=0,
-              network=None, _after_batch=None, _delay=None):
+              network=None, sampler=SAMPLER, _after_batch=None, _delay=None):
     """Run (or resume) an N-sweep into the folder ``out``; returns its :class:`SweepResult`.
 
     The same as :func:`beamswarm.sweeps.sweep` (``executor=``, ``client=``, ``retries=`` as
@@ -402,12 +407,10 @@ def run_sweep(model, *, n_agents, replicates, out, policy=None, steps=None, seed
     from ..defaults import simulation_steps
     from ..policy import NASH_POLICIES, default_policy, resolve_policy
 
-    plan = SweepPlan.make(agents=n_agents, replicates=replicates, steps=simulation_steps(steps), seed=seed,
+    plan = SweepPlan.make(agents=n_agents, replicates=replicates, steps=simulation_steps(steps), rng=rng,
                           policy=default_policy(model) if policy is None else policy, batch_size=batch_size,
-                          n_states=model.n, network=network)
+                          n_states=model.n, network=network, sampler=sampler)
     check_plan_size(model, plan)
-    if plan.seed < 0:
-        raise SweepError(f"seed: expected a non-negative integer, got {plan.seed}")
     pol = plan.policy if plan.policy in NASH_POLICIES else resolve_policy(model, plan.policy)   # Nash: per N
     fingerprint = model_fingerprint(model)
     record = plan.network_record()
@@ -421,7 +424,8 @@ def run_sweep(model, *, n_agents, replicates, out, policy=None, steps=None, seed
     with Store(out, kind="sweep") as store:
         manifest = store.check_manifest(manifest)
         every = SweepPlan.make(agents=manifest["agents"], replicates=plan.replicates, steps=plan.steps,
-                               seed=plan.seed, policy=plan.policy, batch_size=plan.batch_size, network=plan.network)
+                               rng=plan.seed, policy=plan.policy, batch_size=plan.batch_size, network=plan.network,
+                               sampler=plan.sampler)
         exact.plan = every
         check_plan_size(model, every)     # the points already in the folder are held too
         store.write_text("model.json", model_text)
@@ -509,7 +513,8 @@ def open_sweep(out):
     if model_fingerprint(model) != manifest.get("model_sha256"):
         raise SweepError(f"{out}/model.json does not match the fingerprint in sweep.json: the folder was altered")
     plan = SweepPlan.make(agents=manifest["agents"], replicates=manifest["replicates"], steps=manifest["steps"],
-                          seed=manifest["seed"], policy=manifest["policy"], batch_size=manifest["batch_size"])
+                          rng=manifest["seed"], policy=manifest["policy"], batch_size=manifest["batch_size"],
+                          sampler=manifest.get("sampler", SAMPLER))
     paths = {}
     if len(table):
         from ..exact import exact_cost

@@ -136,7 +136,7 @@ class Study:
         scenario = self.scenario_at(values)
         try:
             plan = SweepPlan.make(agents=self.agents, replicates=self.replicates,
-                                  steps=simulation_steps(self.steps, scenario), seed=self.seed, policy=self.policy,
+                                  steps=simulation_steps(self.steps, scenario), rng=self.seed, policy=self.policy,
                                   batch_size=self.batch_size, n_states=scenario.model.n, network=scenario.network)
             check_plan_size(scenario.model, plan)
         except BeamswarmError as exc:
@@ -318,7 +318,7 @@ def run_study(study, out, *, executor=None, client=None, retries=0, threads=1, p
             scenario = study.scenario_at(values)
             model = scenario.model
             res = run_sweep(model, n_agents=study.agents, replicates=study.replicates, out=Path(out) / f"points/p{i:03d}",
-                            policy=study.policy, steps=simulation_steps(study.steps, scenario), seed=study.seed,
+                            policy=study.policy, steps=simulation_steps(study.steps, scenario), rng=study.seed,
                             batch_size=study.batch_size, threads=threads, executor=executor, client=client,
                             retries=retries, progress=progress, network=scenario.network)
             poa = price_of_anarchy(model, steps=scenario.solver.get("steps"))
