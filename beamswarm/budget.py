@@ -31,6 +31,10 @@ from .errors import SizeError
 
 #: Share of the available memory a single computation may plan to use.
 SHARE = 0.8
+#: Most values a result keeps in one family of per-replicate arrays (the save-grid mean paths of a
+#: run, a sweep batch's paths, per-replicate per-agent costs on a graph): 32 MiB of float64. Past it
+#: the engine keeps averages only, and a sweep splits its replicates into batches that fit.
+PATH_VALUES = 2 ** 22
 
 
 def available_bytes() -> int:

@@ -49,6 +49,18 @@ SAMPLERS = ("lanes", "sfc64")
 DEFAULT_ALPHA = 0.01
 
 
+#: Points of a Monte Carlo run's default save grid: every ``max(1, steps // SAVE_POINTS)`` steps
+#: (:func:`default_save_every`).
+SAVE_POINTS = 50
+
+
+def default_save_every(steps: int) -> int:
+    """The save-grid spacing of a run of ``steps`` Euler steps when none is given (``0`` and ``T`` are
+    always saved): about :data:`SAVE_POINTS` points. The one home of the rule (engine, its size
+    check, the benchmark and the reproduce command take it here)."""
+    return max(1, int(steps) // SAVE_POINTS)
+
+
 def solver_steps(steps=None, scenario=None) -> int:
     """Steps of a mean field solve: ``steps``, else ``scenario.solver['steps']``, else :data:`SOLVER_STEPS`."""
     return _pick(steps, None if scenario is None else scenario.solver.get("steps"), SOLVER_STEPS)

@@ -88,7 +88,11 @@ def normal_approximation_samples(skewness: float, excess_kurtosis: float, *, lev
 
 @dataclass(frozen=True)
 class PowerLawFit:
-    """``y ~ c N^slope`` fitted on log-log axes by weighted least squares."""
+    """``y ~ c N^slope`` fitted on log-log axes by weighted least squares.
+
+    ``law`` is the law of ``(slope - true slope) / slope_stderr`` its interval uses: ``"normal"``
+    for a weighted fit (known standard errors), ``"t"`` (Student, ``n_points - 2`` degrees of
+    freedom) for an ordinary one."""
 
     slope: float
     slope_stderr: float
@@ -96,6 +100,7 @@ class PowerLawFit:
     intercept: float
     level: float
     n_points: int
+    law: str
 
     def predict(self, N):
         return np.exp(self.intercept) * np.asarray(N, dtype=float) ** self.slope
@@ -132,4 +137,5 @@ def fit_power_law(N, y, y_stderr=None, *, level: float = 0.95) -> PowerLawFit:
         q = float(stdtrit(dof, 0.5 + level / 2.0))
     slope, slope_se = float(beta[1]), float(np.sqrt(cov[1, 1]))
     return PowerLawFit(slope=slope, slope_stderr=slope_se, slope_ci=(slope - q * slope_se, slope + q * slope_se),
-                       intercept=float(beta[0]), level=level, n_points=int(N.size))
+                       intercept=float(beta[0]), level=level, n_points=int(N.size),
+                       law="normal" if y_stderr is not None else "t")

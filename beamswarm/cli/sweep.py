@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from ..budget import PATH_VALUES
 from ..defaults import NASH_POLICIES, POLICIES
 from ..errors import BeamswarmError
 from ._common import out_folder, load, non_negative_int, positive_int
@@ -25,8 +26,9 @@ def register(sub):
                    help="policy every agent plays (default: the limit equilibrium, mfg-feedback when the model has "
                         "common noise, else mfg; nash, nash-open-loop: the N-player equilibrium at each N)")
     p.add_argument("--batch-size", type=positive_int, default=None,
-                   help="replicates per unit of work (default: all of them if their mean paths fit 2**22 values, "
-                        "R (steps+1)(2n+3), else the fewest equal batches that fit; part of the settings)")
+                   help=f"replicates per unit of work (default: all of them if their mean paths fit "
+                        f"{PATH_VALUES} values, R (steps+1)(2n+3), else the fewest equal batches that fit; part of "
+                        f"the settings)")
     p.add_argument("--threads", type=positive_int, default=1, help="engine threads per unit (default 1)")
     p.add_argument("--out", type=out_folder, required=True, help="output folder (sweep.csv, sweep.json, points/)")
     p.add_argument("--plot", action="store_true", help="also write the figures into OUT")

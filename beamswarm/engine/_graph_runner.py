@@ -12,14 +12,15 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from ..budget import PATH_VALUES
 from ..errors import SimulationError
 from ._kernels import graph as kg
 from ._kernels.layout import ChunkStreams
 from ._rng import CHUNK
 from ._runner import _BUFFER, _STEPS_PER_CALL, _Store, initial_draws, step_draws
 
-#: Largest ``R N`` of the per-replicate per-agent costs kept in a result (32 MiB).
-AGENT_COST_LIMIT = 2 ** 22
+#: Largest ``R N`` of the per-replicate per-agent costs kept in a result (:data:`beamswarm.budget.PATH_VALUES`).
+AGENT_COST_LIMIT = PATH_VALUES
 
 
 def graph_arrays(network) -> kg.Graph:

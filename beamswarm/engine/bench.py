@@ -6,8 +6,9 @@ variant, which needs half the normals), in one process:
 (a) the engine (:func:`beamswarm.engine.simulate`, one replicate, ``threads`` threads);
 (b) a straightforward vectorized numpy Euler-Maruyama of the same model and policy, written as a
     user would write it: ``x`` an ``(N, n)`` array, ``x @ A.T``, ``rng.standard_normal`` every
-    step, the same costs and save-time statistics at the same share of the steps (one in
-    ``steps // 50``; timed on fewer steps: its rate per step is constant);
+    step, the same costs and save-time statistics at the same share of the steps (the engine's
+    default save grid, :func:`beamswarm.defaults.default_save_every`; timed on fewer steps: its
+    rate per step is constant);
 (c) an RNG-only loop drawing the engine's number of normals per step with each of the engine's
     samplers (:data:`beamswarm.engine._normal.SAMPLERS`: the default ``"lanes"`` and the
     original ``"sfc64"``, states and :func:`beamswarm.engine._normal.fill_standard_normal` into
@@ -47,7 +48,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..defaults import BENCH_AGENTS, BENCH_STEPS, SAMPLER
+from ..defaults import BENCH_AGENTS, BENCH_STEPS, SAMPLER, default_save_every
 from ..network import NetworkSpec
 from ..policy import build_policy
 from . import _kernels, _normal
@@ -382,7 +383,7 @@ def run_bench(*, agents=DEFAULT_AGENTS, steps=DEFAULT_STEPS, threads=None, numpy
         for label, spec, N in cases:
             net = None if spec is None else spec.build(N)   # drawn before the clock starts
             W = None if net is None else net.weights
-            save_every = max(1, steps // 50)
+            save_every = default_save_every(steps)
             res = min((simulate(model, policy, n_agents=N, replicates=1, steps=steps, rng=seed, threads=threads,
                                 save_every=save_every, network=net) for _ in range(repeat)),
                       key=lambda r: r.wall_time)

@@ -58,7 +58,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import budget
-from ..defaults import SAMPLER, SIMULATION_STEPS
+from ..defaults import SAMPLER, SIMULATION_STEPS, default_save_every
 from ..errors import SimulationError
 from ..policy import resolve_policy
 from ._plan import _Plan
@@ -71,8 +71,8 @@ from .result import SimulationResult, grid_sums
 
 #: Steps when neither the caller nor a scenario gives any (:data:`beamswarm.defaults.SIMULATION_STEPS`).
 DEFAULT_STEPS = SIMULATION_STEPS
-#: Most values of per-replicate save-grid arrays kept in a result (32 MiB per array family).
-_PATH_LIMIT = 2 ** 22
+#: Most values of per-replicate save-grid arrays kept in a result (:data:`beamswarm.budget.PATH_VALUES`).
+_PATH_LIMIT = budget.PATH_VALUES
 
 
 @dataclass(frozen=True)
@@ -150,11 +150,11 @@ def check_size(model, *, n_agents, replicates, steps, coupling=False, threads=1,
     steps = _count("steps", steps, 1)
     n, m = model.n, model.m
     no = n - int(sum(bool(s) for s in model.shared))
-    every = max(1, steps // 50) if save_every is None else save_every
+    every = default_save_every(steps) if save_every is None else save_every
     saves = steps // every + 2
     per_step = 8 * (2 * m * (2 * n + 1) + 2 * no * no + 2 * no * no)
     agents_batch = 8 * no * (2 if coupling else 1) * max(1, threads) * max(1, min(replicates, -(-4096 // n_agents)))
-    per_replicate = 8 * (16 + 3 * n) + min(8 * saves * (2 * n + 3), 8 * 2 ** 22 // max(1, replicates))
+    per_replicate = 8 * (16 + 3 * n) + min(8 * saves * (2 * n + 3), 8 * budget.PATH_VALUES // max(1, replicates))
     budget.check("the Monte Carlo run", {"steps": steps * per_step, "n_agents": n_agents * agents_batch,
                                           "replicates": replicates * per_replicate},
                  {"steps": steps, "n_agents": n_agents, "replicates": replicates})
@@ -189,7 +189,7 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
         Also simulate every agent's mean field twin (synchronous coupling) and report the
         propagation-of-chaos distance and the pathwise cost gap.
     save_every : int, optional
-        Save-grid spacing in steps (default ``max(1, steps // 50)``); ``0`` and ``T`` are
+        Save-grid spacing in steps (default :func:`beamswarm.defaults.default_save_every`); ``0`` and ``T`` are
         always on the grid.
     noise : SimulationNoise or dict, optional
         Given increments ``dW (R, n_steps, N, q)``, ``dW0 (R, n_steps, q0)`` and initial states
@@ -237,7 +237,7 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
     n_steps = DEFAULT_STEPS if steps is None else _count("steps", steps, 1)
     threads = _count("threads", threads, 1)
     offset = _count("replicate_offset", replicate_offset, 0)
-    every = max(1, n_steps // 50) if save_every is None else _count("save_every", save_every, 1)
+    every = default_save_every(n_steps) if save_every is None else _count("save_every", save_every, 1)
     policy = resolve_policy(model, policy, "policy", n_agents=N)
     deviator = None if deviator is None else resolve_policy(model, deviator, "deviator", n_agents=N)
     injected = noise is not None

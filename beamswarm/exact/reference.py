@@ -40,6 +40,12 @@ class ExactReference:
 
     Attributes
     ----------
+    n_agents : int
+        ``N``.
+    on_graph : bool
+        The agents interact on a network that is not the complete graph: ``discrete`` and
+        ``continuous`` are then :class:`beamswarm.exact.GraphExactCost` (every agent's cost), else
+        :class:`beamswarm.exact.ExactCost` (agent 0 and the others).
     discrete, continuous : ExactCost or GraphExactCost
         Finite-N exact moments and costs at the run's ``dt`` and in continuous time (on an
         interaction network, :class:`beamswarm.exact.GraphExactCost`: every agent's cost).
@@ -62,6 +68,8 @@ class ExactReference:
         Why the exploitability is missing on a network (too large).
     """
 
+    n_agents: int
+    on_graph: bool
     discrete: object
     continuous: object
     limit_discrete: object
@@ -76,11 +84,6 @@ class ExactReference:
     exploitability_note: str | None = None
 
     @property
-    def on_graph(self) -> bool:
-        """The exact values are per agent on an interaction network (not the complete graph)."""
-        return hasattr(self.discrete, "J_agents")
-
-    @property
     def J_agent0_discrete(self) -> float:
         """Agent 0's exact cost at the run's ``dt``."""
         return float(self.discrete.J_agents[0]) if self.on_graph else self.discrete.J_agent0
@@ -90,8 +93,7 @@ class ExactReference:
         ex = self.continuous if which == "continuous" else self.discrete
         if self.on_graph:
             return np.asarray(ex.J_agents)
-        N = int(self.network["n_agents"])
-        return np.r_[ex.J_agent0, np.full(N - 1, ex.J_others)]
+        return np.r_[ex.J_agent0, np.full(self.n_agents - 1, ex.J_others)]
 
     @property
     def gap(self) -> float:
@@ -161,6 +163,7 @@ def exact_reference(model, policy, *, n_agents, steps, deviator=None, exploitabi
     discrete = exact_cost(model, pop, n_agents=n_agents, deviator=deviator, steps=steps)
     grid = discrete.times if isinstance(continuous_times, str) and continuous_times == "euler" else continuous_times
     return ExactReference(
+        n_agents=int(n_agents), on_graph=False,
         discrete=discrete,
         continuous=exact_cost(model, pop, n_agents=n_agents, deviator=deviator, times=grid),
         limit_discrete=limit[0], limit_continuous=limit[1],
@@ -196,6 +199,7 @@ def _graph_reference(model, pop, net, *, steps, deviator, exploitability) -> Exa
                     + ("one LQ problem of up to N n states" if one_agent else "one LQ problem of up to N n states "
                        "per agent") + ", beamswarm.exact.graph_exploitability)")
     return ExactReference(
+        n_agents=N, on_graph=True,
         discrete=graph_exact_cost(model, pop, network=net, steps=steps, deviator=dev),
         continuous=graph_exact_cost(model, pop, network=net, deviator=dev),
         limit_discrete=exact_cost(model, pop, n_agents=math.inf, steps=steps),

@@ -37,6 +37,7 @@ from scipy import integrate, special
 from ..errors import ModelError
 from ..exact import gaussian_attenuation
 from ..exact.quadratic_forms import QuadraticFormTail, gaussian_quadratic_tail
+from ..model import power_rate
 from ..tables import LongTable
 from ._law import ThetaLaw, theta_law
 
@@ -73,7 +74,7 @@ def power_factor(theta, divergence):
     ndarray (...)
     """
     th = np.asarray(theta, dtype=float)
-    return np.exp(-2.0 * np.sum(th * th, axis=-1) / _check_divergence(divergence) ** 2)
+    return np.exp(-power_rate(_check_divergence(divergence)) * np.sum(th * th, axis=-1))
 
 
 def _gaussian(mean, cov):
@@ -112,7 +113,7 @@ def mean_power_factor(mean, cov, divergence):
     float or ndarray (...)
     """
     m, S = _gaussian(mean, cov)
-    a = 2.0 / _check_divergence(divergence) ** 2
+    a = power_rate(_check_divergence(divergence))
     p = m.shape[-1]
     out = gaussian_attenuation(a, m.reshape(-1, p), S.reshape(-1, p, p)).reshape(m.shape[:-1])
     return float(out) if out.ndim == 0 else out

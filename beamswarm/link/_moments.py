@@ -262,7 +262,7 @@ def replicate_law(model, exact, metric, *, index=-1, tau=None, snr=None) -> Repl
 
     law = theta_law(model, exact)
     N = exact.n_agents
-    a = 2.0 / float(model.divergence) ** 2
+    a = model.power_rate
     comps = law.components(index)
     same = law.exchangeable(index)
     deterministic = all(not np.any(S) for _, _, S in comps)

@@ -35,7 +35,7 @@ import numpy as np
 from scipy import integrate, special
 
 from ..errors import ModelError
-from ._metrics import _check_divergence, mean_power_factor, outage_threshold
+from ._metrics import mean_power_factor, outage_threshold, power_factor
 
 #: Largest Gauss-Legendre order per dimension of the ``p > 1`` link-up rule.
 MAX_ORDER = 128
@@ -126,9 +126,7 @@ def pair_law(model, exact, agents=(0, 1)) -> PairLaw:
 
 def received_power_factors(theta_k, theta_j, divergence):
     """``(h^{k<-j}, h^{j<-k})``: the power at ``k`` attenuated by ``j``'s error and vice versa (eq. 2a)."""
-    a = 2.0 / _check_divergence(divergence) ** 2
-    tk, tj = np.asarray(theta_k, dtype=float), np.asarray(theta_j, dtype=float)
-    return np.exp(-a * np.sum(tj * tj, axis=-1)), np.exp(-a * np.sum(tk * tk, axis=-1))
+    return power_factor(theta_j, divergence), power_factor(theta_k, divergence)
 
 
 def pair_power_factor(mean, cov, divergence):

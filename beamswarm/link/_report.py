@@ -137,7 +137,7 @@ def monte_carlo_link_metrics(model, states, *, tau, snr) -> dict[str, np.ndarray
     qv = np.sum(theta * theta, axis=-1)
     N = qv.shape[-1]
     c = outage_threshold(model.divergence, tau)
-    h = np.exp(-2.0 * qv / model.divergence ** 2)
+    h = np.exp(-model.power_rate * qv)
     U = np.sum(qv <= c, axis=-1).astype(float)
     H = np.sum(h, axis=-1)
     out = {

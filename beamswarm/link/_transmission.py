@@ -52,6 +52,7 @@ import numpy as np
 from scipy import integrate, special
 
 from ..errors import ModelError
+from ..model import power_rate
 from ._metrics import _check_divergence, _gaussian, quadratic_tail
 
 
@@ -127,7 +128,7 @@ class _OutageCurve:
         self.m, self.S = _gaussian(mean, cov)
         if self.m.ndim != 1:
             raise ModelError(f"mean: expected a vector, got shape {self.m.shape}")
-        self.a = 2.0 / _check_divergence(divergence) ** 2
+        self.a = power_rate(_check_divergence(divergence))
         self.epsabs = epsabs
         self.cache = {}
         self.max_err = 0.0

@@ -1,12 +1,13 @@
 """Model description and scenario loading."""
 
-from ._model import LQModel
+from ._model import LQModel, power_rate
 from .timevar import Schedule, TimeVaryingLQModel
 from .optical import LosBlock, PointingBlock, QuadraticCost, noise_loading, optical_beam_model
 from .scenario import Scenario, load_scenario
 
 __all__ = [
     "LQModel",
+    "power_rate",
     "PointingBlock",
     "LosBlock",
     "QuadraticCost",

@@ -103,6 +103,14 @@ def _check_pd(name: str, M: np.ndarray) -> None:
 MAX_CONDITION_INV = 1e-12
 
 
+
+def power_rate(divergence) -> float:
+    """``a = 2 / divergence^2``, the rate of the power factor ``h = exp(-a |theta|^2)`` of a beam of
+    divergence ``divergence`` pointed off by ``theta`` (0 for ``None``: no power factor). The one home
+    of the formula: the model, the engine, the exact theory and the link metrics all take it here."""
+    return 0.0 if divergence is None else 2.0 / float(divergence) ** 2
+
+
 @dataclass(frozen=True, repr=False)
 class LQModel:
     """An immutable, validated linear-quadratic mean field model.
@@ -285,8 +293,9 @@ class LQModel:
 
     @property
     def power_rate(self) -> float:
-        """``a = 2 / divergence^2`` of the power factor ``exp(-a |theta|^2)``; 0 without a divergence."""
-        return 0.0 if self.divergence is None else 2.0 / self.divergence ** 2
+        """``a = 2 / divergence^2`` of the power factor ``exp(-a |theta|^2)``; 0 without a divergence
+        (:func:`power_rate`)."""
+        return power_rate(self.divergence)
 
     @property
     def has_common_noise(self) -> bool:

@@ -13,8 +13,8 @@ Batch size
 ----------
 Unless ``batch_size`` is given, it is a function of the command alone
 (:func:`default_batch_size`): all replicates in one batch when their per-replicate save-grid
-paths fit the memory budget :data:`PATH_BUDGET` (``R (K + 1) (2 n + 3) <= 2**22`` values, the
-engine's own rule for keeping the paths that the gap's control variate needs), else the fewest
+paths fit the memory budget :data:`PATH_BUDGET` (``R (K + 1) (2 n + 3)`` values at most
+:data:`beamswarm.budget.PATH_VALUES`, the engine's own rule for keeping the paths that the gap's control variate needs), else the fewest
 equal batches that fit. Seeds derive from the batch index, so the batch size is part of the
 sweep's settings (recorded in ``sweep.json``); the same command gives the same batches, the
 same seeds and the same table on any machine.
@@ -29,6 +29,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from ..budget import PATH_VALUES
 from ..defaults import SAMPLER, SAMPLERS
 from ..errors import BeamswarmError
 from ..policy import NASH_POLICIES, POLICIES, resolve_policy
@@ -66,12 +67,9 @@ GRAPH_BATCH_KEYS = ("cost", "mean_T", "mean_avg", "mean_second", "save_times", "
 
 
 #: Values of per-replicate save-grid paths one batch may keep: ``R * (steps + 1) * (2 n + 3)``.
-#: The engine (``beamswarm.engine.simulate``) keeps a run's paths only within this same
-#: budget (its private ``_PATH_LIMIT``, ``2**22``: 32 MiB of float64), and the gap's control
-#: variate needs them; kept here as a number of its own so the sweep does not reach into the
-#: engine's privates. If the engine's rule changes, change this with it
-#: (``tests/test_sweep.py::test_default_batch_keeps_the_paths`` checks the two agree).
-PATH_BUDGET = 2 ** 22
+#: The engine keeps a run's paths only within this same budget, and the gap's control variate
+#: needs them: both read :data:`beamswarm.budget.PATH_VALUES`.
+PATH_BUDGET = PATH_VALUES
 
 
 class SweepError(BeamswarmError, ValueError):
@@ -87,7 +85,7 @@ def default_batch_size(replicates: int, steps: int, n_states: int) -> int:
     """Replicates per batch when none is given: all of them if their paths fit :data:`PATH_BUDGET`,
     else the fewest equal batches that fit.
 
-    With ``cap = floor(2**22 / ((K + 1)(2 n + 3)))`` replicates per batch at most, the batch
+    With ``cap = floor(PATH_BUDGET / ((K + 1)(2 n + 3)))`` replicates per batch at most, the batch
     count is ``k = ceil(R / cap)`` and the size ``ceil(R / k) <= cap`` (the last batch may be
     smaller). E.g. the paper model (n = 2), K = 2000, R = 1000: cap = 299, k = 4, size 250.
     """

@@ -6,6 +6,7 @@ import os
 import shlex
 
 from ..comparison import BEST_RESPONSE
+from ..defaults import default_save_every
 from ..policy import POLICIES
 
 
@@ -26,10 +27,6 @@ def _check_scenario(scenario, state_names):
                          f"{tuple(state_names)}; pass the scenario the result was made of")
 
 
-def _default_save_every(steps: int) -> int:
-    return max(1, steps // 50)   # the engine's default save grid (beamswarm.engine.simulate)
-
-
 def reproduce_command(comparison, *, scenario=None, alpha=None) -> str:
     """The one command that reruns ``comparison`` bit for bit.
 
@@ -48,7 +45,7 @@ def reproduce_command(comparison, *, scenario=None, alpha=None) -> str:
     if scenario is not None:
         _check_scenario(scenario, comparison.state_names)
     network = getattr(res, "network", None)
-    cli_ok = (path is not None and res.save_every == _default_save_every(res.steps)
+    cli_ok = (path is not None and res.save_every == default_save_every(res.steps)
               and res.replicate_offset == 0 and network is None
               and ((best and res.policy == "mfg") or (res.deviator is None and res.policy in POLICIES)))
     if cli_ok:
@@ -68,7 +65,7 @@ def reproduce_command(comparison, *, scenario=None, alpha=None) -> str:
         args.append("coupling=True")
     if network is not None:
         args.append("network=network")
-    if res.save_every != _default_save_every(res.steps):
+    if res.save_every != default_save_every(res.steps):
         args.append(f"save_every={res.save_every}")
     args.append(f"alpha={alpha:g}")
     where = (f"the model of {path}" if path else "the model the comparison was made of")

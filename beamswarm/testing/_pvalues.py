@@ -222,7 +222,7 @@ def _fit_of(result):
 def slope_quantile(fit, level: float) -> float:
     """Two-sided ``level`` quantile of the law a :class:`beamswarm.stats.PowerLawFit` uses for its
     slope: normal for a weighted fit (known standard errors), Student t with ``n - 2`` degrees
-    of freedom otherwise (recognized from the fit's own interval)."""
+    of freedom otherwise (the fit's ``law``)."""
     from scipy.special import stdtrit
 
     if _normal_law(fit):
@@ -231,8 +231,7 @@ def slope_quantile(fit, level: float) -> float:
 
 
 def _normal_law(fit) -> bool:
-    q_fit = (fit.slope_ci[1] - fit.slope) / fit.slope_stderr
-    return math.isclose(q_fit, z_quantile(fit.level), rel_tol=1e-9)
+    return fit.law == "normal"
 
 
 def gap_rate_p_value(result, order: float = -1.0) -> float:
