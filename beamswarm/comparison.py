@@ -102,6 +102,8 @@ class Comparison:
     rounding : callable or None
         ``scale -> tolerance`` of a zero-variance check of this run (a model without noise;
         :func:`beamswarm.exact.run_rounding`), None for a random run.
+    tau, snr_db : float or None
+        The outage threshold and the SNR of the link checks at ``T``, when they were asked for.
     """
 
     simulation: object
@@ -112,6 +114,8 @@ class Comparison:
     label: str
     state_names: tuple
     rounding: object = field(default=None, compare=False)
+    tau: float | None = None
+    snr_db: float | None = None
 
     # ------------------------------------------------------------------ verdicts
     @property
@@ -257,6 +261,12 @@ class Comparison:
                          + (f"; mean over agents {ref.exploitability_mean:.6g}" if ref.on_graph else ""))
         if ref.exploitability_note:
             lines.append(f"note: {ref.exploitability_note}")
+        for quantity, label, what in (("outage_T", "outage at T      ", f"P(h_T < {self.tau:g})" if self.tau else ""),
+                                      ("ber_T", "BER at T         ",
+                                       f"on-off keying at {self.snr_db:g} dB" if self.snr_db is not None else "")):
+            if what:
+                c = self.check(quantity)
+                lines.append(f"{label} {c.estimate:.6g} +- {c.stderr:.3g} (1 s.e.), exact {c.exact:.6g}: {what}")
         lines += self.joint.table()
         lines.append(self.joint.summary())
         if self.mean_field_note:
@@ -460,7 +470,8 @@ def compare(model, policy=None, *, n_agents, replicates, steps=None, rng=None, d
                         policies=policies)
     return Comparison(simulation=res, reference=ref, joint=joint, solution_J=J, mean_field_note=note, label=label,
                       state_names=tuple(model.state_names),
-                      rounding=run_rounding(model, policies, steps=steps, n_agents=n_agents))
+                      rounding=run_rounding(model, policies, steps=steps, n_agents=n_agents),
+                      tau=None if tau is None else float(tau), snr_db=None if snr_db is None else float(snr_db))
 
 
 __all__ = ["compare", "Comparison", "Check", "JointTest", "ExactReference", "exact_reference", "mean_field_value",

@@ -96,7 +96,7 @@ def run_study(path, tmp_path, capsys):
     study = tmp_path / "study.toml"
     study.write_text(f'scenario = "{path}"\nagents = [{SIZES["agents"]}]\nreplicates = {SIZES["replicates"]}\n'
                      f'steps = {SIZES["steps"]}\nseed = {SIZES["seed"]}\n[[vary]]\nfield = "T"\nvalues = [1.0]\n')
-    _cli(capsys, "study", study, "--out", tmp_path / "study", "--no-plot")
+    _cli(capsys, "study", study, "--out", tmp_path / "study")
     return _table(tmp_path / "study" / "study.csv")
 
 

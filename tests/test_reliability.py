@@ -174,7 +174,7 @@ def test_a_generic_model_needs_no_optics(tmp_path):
     assert d["theta_sq_T"] is None and d["power_T"] is None and d["consistent"], d["checks"]
     assert {c["quantity"] for c in d["checks"]} == {"cost", "mean_T"}
     assert cli("sweep", path, "--agents", "2,4,8", "--replicates", 20, "--steps", 10, "--out", tmp_path / "s",
-               "--plot")[0] == 0
+               "--figures")[0] == 0
     code, _, err = cli("link", path, "--snr-db", 10, "--threshold", 0.5, "--agents", 4, "--replicates", 4,
                        "--steps", 5)
     assert code == 2 and "link metrics need C and divergence" in err and len(err.strip().splitlines()) == 1, err

@@ -114,7 +114,7 @@ def test_study_cli(study_file, tmp_path):
     from beamswarm.cli import main
 
     study_file.write_text(study_file.read_text().replace("[0.5, 1.0, 1.5]", "[1.0]"))
-    assert main(["study", str(study_file), "--out", str(tmp_path / "o")]) == 0
+    assert main(["study", str(study_file), "--out", str(tmp_path / "o"), "--figures"]) == 0
     assert (tmp_path / "o" / "poa_vs_T.png").exists() and len(pd.read_csv(tmp_path / "o" / "study.csv")) == 9
 
 

@@ -138,7 +138,7 @@ def test_sweep_cli_and_plots(root, tmp_path, capsys):
 
     out = tmp_path / "s"
     assert main(["sweep", str(root / "scenarios" / "scalar.toml"), "--agents", "2,4,8", "--replicates", "10",
-                 "--steps", "8", "--out", str(out), "--plot"]) == 0
+                 "--steps", "8", "--out", str(out), "--figures"]) == 0
     text = capsys.readouterr().out
     assert "sweep.csv" in text and "gap_check" in text and "gap J^N - J^inf, Monte Carlo vs exact:" in text
     for name in ("cost_vs_N", "gap_vs_N", "exploitability_vs_N", "chaos_vs_N", "mean_over_time"):

@@ -18,6 +18,7 @@ import argparse
 import os
 import sys
 
+from .. import __version__
 from ..errors import BeamswarmError
 from . import bench as _bench
 from . import link as _link
@@ -48,6 +49,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--debug", action="store_true",
                         help="show the traceback of an internal error (a bug) instead of one line")
+    parser.add_argument("--version", action="version", version=f"beamswarm {__version__}",
+                        help="print the version and exit")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
     for module in _COMMANDS:
         module.register(sub)

@@ -33,6 +33,27 @@ _NETWORK_PARAMS = {"degree": int, "seed": int, "p": float, "mean_degree": float,
                    "isolated": str}
 
 
+def add_link_options(p, *, required: bool) -> None:
+    """``--threshold TAU`` and ``--snr-db DB``, one meaning in every command: the outage threshold on
+    the power factor and the SNR of the bit-error rate (``simulate``: optional extra checks at T;
+    ``link``: the report is of them, so both are required)."""
+    also = "" if required else "also check "
+    p.add_argument("--threshold", type=float, default=None, metavar="TAU", required=required,
+                   help=f"{also}the outage probability P(h < TAU) of the power factor h, 0 < TAU < 1")
+    p.add_argument("--snr-db", type=float, default=None, metavar="DB", required=required,
+                   help=("with --threshold: " if not required else "") + f"{also}the on-off keying bit-error rate at "
+                        "the electrical SNR DB at perfect alignment (h = 1; snr = 10^(DB/10))")
+
+
+def add_sampler_option(p) -> None:
+    """``--sampler``, the engine's normal sampler, in every command that runs the engine."""
+    from ..defaults import SAMPLER, SAMPLERS
+
+    p.add_argument("--sampler", choices=SAMPLERS, default=SAMPLER,
+                   help=f"normal sampler of the engine (default: {SAMPLER}, vectorised SFC64 lanes; sfc64: the "
+                        "original scalar one, numpy's SFC64 raw stream); the two draw different numbers")
+
+
 def network_spec(text: str):
     """An argparse type: ``KIND[:k=v,...]`` as a :class:`beamswarm.network.NetworkSpec`
     (``ring:degree=4``, ``erdos-renyi:mean_degree=8,seed=3``, ``complete``)."""

@@ -6,7 +6,7 @@ import os
 
 from ..errors import SimulationError
 from ..defaults import DEFAULT_ALPHA, POLICIES
-from ._common import dump_json, figure_path, int_at_least, load, non_negative_int, positive_int, save_figure
+from ._common import add_link_options, dump_json, figure_path, int_at_least, load, non_negative_int, positive_int, save_figure
 
 
 def register(sub):
@@ -20,9 +20,7 @@ def register(sub):
                     "a joint Holm verdict).",
     )
     p.add_argument("scenario", help="scenario TOML file, e.g. scenarios/paper.toml")
-    p.add_argument("--snr-db", type=float, required=True,
-                   help="electrical SNR at perfect alignment (h = 1) in dB; snr = 10^(dB/10)")
-    p.add_argument("--threshold", type=float, required=True, help="outage threshold tau on h, 0 < tau < 1")
+    add_link_options(p, required=True)
     p.add_argument("--policy", choices=POLICIES, default=None,
                    help="feedback every agent plays (default: the limit equilibrium)")
     p.add_argument("--agents", type=int_at_least(2, "an integer N >= 2"), default=None,

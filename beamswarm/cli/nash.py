@@ -21,7 +21,7 @@ def register(sub):
     p.add_argument("--information", choices=INFORMATION, default="both",
                    help="which equilibrium (default: both)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--plot", metavar="FILE", help="write the costs and gaps against N to this figure (PNG)")
+    p.add_argument("--plot", metavar="PATH", help="write the costs and gaps against N to this figure (PNG)")
     p.set_defaults(func=run)
 
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import os
 
 from ..errors import SimulationError
-from ..defaults import DEFAULT_ALPHA, NASH_POLICIES, POLICIES, SAMPLER, SAMPLERS
-from ._common import dump_json, int_at_least, load, network_spec, non_negative_int, positive_int
+from ..defaults import DEFAULT_ALPHA, NASH_POLICIES, POLICIES
+from ._common import add_link_options, add_sampler_option, dump_json, int_at_least, load, network_spec, non_negative_int, positive_int
 
 
 def register(sub):
@@ -37,17 +37,11 @@ def register(sub):
                    help="also simulate each agent's mean field twin: chaos E|x_T - y_T|^2 and the pathwise cost gap")
     p.add_argument("--alpha", type=float, default=None,
                    help=f"family level of the joint test, Holm (default {DEFAULT_ALPHA:g})")
-    p.add_argument("--threshold", type=float, default=None, metavar="TAU",
-                   help="also check the outage probability P(h_T < TAU) of the power factor h at T")
-    p.add_argument("--snr-db", type=float, default=None,
-                   help="with --threshold: also check the on-off keying bit-error rate at this SNR (dB, at "
-                        "perfect alignment)")
+    add_link_options(p, required=False)
     p.add_argument("--network", type=network_spec, default=None, metavar="KIND[:k=v,...]",
                    help="interaction graph, overriding the scenario's [network] (drawn at N), e.g. ring:degree=4, "
                         "erdos-renyi:p=0.2,seed=3, geometric:radius=0.3,isolated=self, complete")
-    p.add_argument("--sampler", choices=SAMPLERS, default=SAMPLER,
-                   help=f"normal sampler of the engine (default: {SAMPLER}, vectorised SFC64 lanes; sfc64: the "
-                        "original scalar one, numpy's SFC64 raw stream); the two draw different numbers")
+    add_sampler_option(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 

@@ -15,11 +15,12 @@ def register(sub):
                                    "STUDY (a TOML file naming a scenario), an N-sweep into DIR/points/p<i> and "
                                    "the price of anarchy; one row per (point, N) in DIR/study.csv, and figures "
                                    "of PoA and of the gap slope against each varied field. Rerunning resumes.")
-    p.add_argument("study")
+    p.add_argument("study", help="study TOML file naming a scenario and its [[vary]] grid, e.g. "
+                                 "tests/data/study_tiny.toml")
     p.add_argument("--out", type=out_folder, required=True,
                    help="output folder (study.csv, study.json, points/, figures)")
     p.add_argument("--threads", type=positive_int, default=1, help="engine threads per unit (default 1)")
-    p.add_argument("--no-plot", action="store_true", help="do not write the figures")
+    p.add_argument("--figures", action="store_true", help="also write the figures into OUT (as sweep --figures)")
     add_cluster_arguments(p)
     p.set_defaults(func=run_study_cmd)
 
@@ -34,7 +35,7 @@ def run_study_cmd(args) -> int:
     print(result.table[columns].to_string(index=False, float_format=lambda v: f"{v:.6g}"))
     print(result.joint_test().summary("gap J^N - J^inf over the study, Monte Carlo vs exact"))
     print(f"table: {args.out / 'study.csv'}")
-    if not args.no_plot:
+    if args.figures:
         import matplotlib
 
         matplotlib.use("Agg")

@@ -5,7 +5,7 @@ from __future__ import annotations
 from ..budget import PATH_VALUES
 from ..defaults import NASH_POLICIES, POLICIES
 from ..errors import BeamswarmError
-from ._common import out_folder, load, non_negative_int, positive_int
+from ._common import add_sampler_option, out_folder, load, non_negative_int, positive_int
 
 SUMMARY_COLUMNS = ["N", "cost_mean", "cost_stderr", "cost_exact_discrete", "gap_mean", "gap_stderr", "gap_exact",
                    "exploitability", "chaos"]
@@ -16,7 +16,7 @@ def register(sub):
                        description="Run an N-sweep: for each N, coupled Monte Carlo (cost, variance-reduced "
                                    "gap J^N - J^inf, propagation of chaos) beside the exact finite-N values. "
                                    "Each finished batch is written to OUT at once; rerunning resumes.")
-    p.add_argument("scenario")
+    p.add_argument("scenario", help="scenario TOML file, e.g. scenarios/paper.toml")
     p.add_argument("--agents", required=True, help="comma-separated agent counts, e.g. 2,5,10,100")
     p.add_argument("--replicates", type=positive_int, required=True, help="replicates per N")
     p.add_argument("--steps", type=positive_int, default=None,
@@ -31,13 +31,14 @@ def register(sub):
                         f"the settings)")
     p.add_argument("--threads", type=positive_int, default=1, help="engine threads per unit (default 1)")
     p.add_argument("--out", type=out_folder, required=True, help="output folder (sweep.csv, sweep.json, points/)")
-    p.add_argument("--plot", action="store_true", help="also write the figures into OUT")
+    add_sampler_option(p)
+    p.add_argument("--figures", action="store_true", help="also write the figures into OUT (as beamswarm plot OUT)")
     add_cluster_arguments(p)
     p.set_defaults(func=run_sweep_cmd)
 
     q = sub.add_parser("plot", help="write the figures of a sweep folder", description="Write cost, gap, "
                        "exploitability, chaos and mean-over-time figures (PNG) of a sweep folder.")
-    q.add_argument("folder")
+    q.add_argument("folder", help="a sweep's output folder (the --out of beamswarm sweep)")
     q.set_defaults(func=run_plot)
 
 
@@ -86,13 +87,13 @@ def run_sweep_cmd(args) -> int:
                            steps=simulation_steps(args.steps, scenario), rng=args.seed, policy=args.policy,
                            batch_size=args.batch_size, threads=args.threads, scenario_path=args.scenario,
                            scenario_text=scenario.text, client=client, retries=args.retries,
-                           network=scenario.network)
+                           network=scenario.network, sampler=args.sampler)
     joint = result.joint_gap_test()
     shown = result.table[SUMMARY_COLUMNS].assign(gap_check=[c.status for c in joint.checks])
     print(shown.to_string(index=False, float_format=lambda v: f"{v:.6g}"))
     print(joint.summary("gap J^N - J^inf, Monte Carlo vs exact"))
     print(f"table: {args.out / 'sweep.csv'}")
-    if args.plot:
+    if args.figures:
         _plot(result, args.out)
     return 0
 
