@@ -231,3 +231,125 @@ def test_one_z_and_p_function():
     assigned = [f"{m}.{t.id}" for m, path in MODULES.items() for n in ast.walk(ast.parse(path.read_text()))
                 if isinstance(n, ast.Assign) for t in n.targets if isinstance(t, ast.Name) and t.id in names]
     assert not defined and not assigned, defined + assigned
+
+
+#: The fields of beamswarm.checks.Check: a class or named tuple with most of them is a second check type.
+CHECK_FIELDS = {"quantity", "component", "time", "estimate", "stderr", "exact", "statistic", "p_value", "method",
+                "status"}
+
+
+def _record_types(tree) -> dict:
+    """``{name: field names}`` of the classes (annotated attributes: dataclasses, NamedTuples) and of the
+    ``namedtuple(...)`` / ``make_dataclass(...)`` calls of a module."""
+    out = _class_fields(tree)
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Call) and getattr(node.func, "attr", getattr(node.func, "id", None)) in (
+                "namedtuple", "make_dataclass", "NamedTuple") and len(node.args) >= 2:
+            name, spec = node.args[0], node.args[1]
+            if isinstance(spec, ast.Constant) and isinstance(spec.value, str):
+                names = set(spec.value.replace(",", " ").split())
+            elif isinstance(spec, (ast.List, ast.Tuple)):
+                names = {e.value if isinstance(e, ast.Constant) else
+                         (e.elts[0].value if isinstance(e, ast.Tuple) and isinstance(e.elts[0], ast.Constant) else None)
+                         for e in spec.elts}
+            else:
+                continue
+            out[getattr(name, "value", "?")] = names
+    return out
+
+
+def second_check_types(sources: dict) -> list:
+    """Record types other than ``beamswarm.checks.Check`` that carry at least half of a check's fields,
+    an estimate and an exact value among them."""
+    found = []
+    for module, text in sources.items():
+        for name, fields in _record_types(ast.parse(text)).items():
+            if (module, name) == ("beamswarm.checks", "Check"):
+                continue
+            if {"estimate", "exact"} <= fields and len(fields & CHECK_FIELDS) >= len(CHECK_FIELDS) // 2:
+                found.append(f"{module}.{name}")
+    return sorted(found)
+
+
+def test_no_second_record_type_carries_a_checks_field_set():
+    """Check's own field set (dataclasses, NamedTuples, namedtuple() and make_dataclass() calls) lives in
+    beamswarm.checks.Check only. The check of the check: Check's fields copied into a NamedTuple, a
+    namedtuple() call or a dataclass elsewhere are found."""
+    sources = {name: path.read_text() for name, path in MODULES.items()}
+    assert CHECK_FIELDS <= _class_fields(ast.parse(sources["beamswarm.checks"]))["Check"]
+    assert second_check_types(sources) == []
+    fields = sorted(CHECK_FIELDS)
+    fake = {"pkg.a": "from typing import NamedTuple\nclass LinkCheck(NamedTuple):\n"
+                     + "".join(f"    {f}: float\n" for f in fields),
+            "pkg.b": f"import collections\nMeanTest = collections.namedtuple('MeanTest', {' '.join(fields)!r})\n",
+            "pkg.c": "from dataclasses import dataclass\n@dataclass\nclass Row:\n    estimate: float\n    exact: float\n"
+                     "    stderr: float\n    p_value: float\n    status: str\n",
+            "pkg.d": "class Fine:\n    estimate: float\n    exact: float\n"}
+    assert second_check_types(fake) == ["pkg.a.LinkCheck", "pkg.b.MeanTest", "pkg.c.Row"]
+
+
+#: Each shared constant's one home, and the patterns that would be a second copy of it.
+RULE_HOMES = {
+    "the memory budget 2**22": ("beamswarm.budget", r"PATH_VALUES = 2 \*\* 22\n", r"2\s*\*\*\s*22\b|\b4194304\b"),
+    "the save grid steps // 50": ("beamswarm.defaults", r"SAVE_POINTS = 50\n", r"//\s*50\b"),
+}
+
+
+def rule_copies(sources: dict) -> list:
+    """``module: rule`` wherever a rule's literal appears outside its home (code, comments and help text:
+    a copy in a help string drifts too)."""
+    import re
+
+    return sorted(f"{module}: {rule}" for rule, (home, _, pattern) in RULE_HOMES.items()
+                  for module, text in sources.items() if module != home and re.search(pattern, text))
+
+
+def test_each_rule_is_written_once():
+    """No literal ``2**22`` or ``steps // 50`` outside beamswarm.budget and beamswarm.defaults (the others
+    read budget.PATH_VALUES and defaults.default_save_every). The check of the check: a copy is found."""
+    sources = {name: path.read_text() for name, path in MODULES.items()}
+    import re
+
+    for home, definition, _ in RULE_HOMES.values():
+        assert re.search(definition, sources[home]), home
+    assert rule_copies(sources) == []
+    fake = {"pkg.a": "LIMIT = 2 ** 22\n", "pkg.b": "every = max(1, n_steps // 50)\n", "pkg.c": "x = steps // 500\n"}
+    assert rule_copies(fake) == ["pkg.a: the memory budget 2**22", "pkg.b: the save grid steps // 50"]
+
+
+#: Public functions whose ``seed`` is not the Monte Carlo randomness the others take as ``rng=``.
+SEED_PARAMETERS = {
+    "beamswarm.sweeps.core.point_seed": "a pure function of an integer base seed and (N, b)",
+    "beamswarm.network.network.read_edge_list": "the graph's own seed, as NetworkSpec.seed",
+    "beamswarm.engine.bench.rng_only": "benchmark internals (engine/bench.py: the engine work's file)",
+    "beamswarm.engine.bench.run_bench": "benchmark (engine/bench.py: the engine work's file; to be renamed)",
+}
+
+
+def seed_parameters(sources: dict) -> list:
+    """Public functions and methods (no leading underscore, in a module without one) that take ``seed``."""
+    found = []
+    for module, text in sources.items():
+        if any(part.startswith("_") for part in module.split(".")[1:]):
+            continue
+        tree = ast.parse(text)
+        scopes = [(None, tree)] + [(n.name, n) for n in tree.body if isinstance(n, ast.ClassDef)]
+        for owner, scope in scopes:
+            for n in scope.body:
+                if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef)) and not n.name.startswith("_"):
+                    args = n.args.args + n.args.kwonlyargs + n.args.posonlyargs
+                    if any(a.arg == "seed" for a in args):
+                        found.append(".".join(filter(None, (module, owner, n.name))))
+    return sorted(found)
+
+
+def test_no_public_function_takes_seed_where_the_others_take_rng():
+    """Randomness is ``rng=`` (beamswarm.seeding); a public ``seed`` parameter is listed with its reason.
+    The check of the check: a sweep function taking ``seed=`` is found."""
+    sources = {name: path.read_text() for name, path in MODULES.items()}
+    assert set(seed_parameters(sources)) == set(SEED_PARAMETERS)
+    fake = {"pkg.run": "def sweep(model, policy=None, *, n_agents, seed=0):\n    pass\n"
+                       "def _private(seed):\n    pass\n"
+                       "class Plan:\n    @classmethod\n    def make(cls, *, seed):\n        pass\n",
+            "pkg._hidden": "def sweep(seed):\n    pass\n"}
+    assert seed_parameters(fake) == ["pkg.run.Plan.make", "pkg.run.sweep"]
