@@ -23,7 +23,7 @@ import numpy as np  # noqa: E402
 from beamswarm import load_scenario  # noqa: E402
 from beamswarm.defaults import simulation_steps  # noqa: E402
 from beamswarm.stats import fit_power_law  # noqa: E402
-from beamswarm.sweep import joint_gap_test, run_sweep, write_figures  # noqa: E402
+from beamswarm.sweeps import joint_gap_test, run_sweep, write_figures  # noqa: E402
 
 DEFAULT_AGENTS = "2,5,10,20,50,100,200,500,1000"
 
@@ -43,7 +43,7 @@ def main(argv=None):
     t0 = time.perf_counter()
     scenario = load_scenario(args.scenario)
     result = run_sweep(scenario.model, n_agents=args.agents, replicates=args.replicates, out=out,
-                       steps=simulation_steps(args.steps, scenario), seed=args.seed, policy=args.policy,
+                       steps=simulation_steps(args.steps, scenario), rng=args.seed, policy=args.policy,
                        threads=args.threads, scenario_path=args.scenario, scenario_text=scenario.text)
     wall = time.perf_counter() - t0
     table = result.table

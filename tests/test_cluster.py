@@ -18,14 +18,14 @@ import time
 import numpy as np
 import pytest
 
-from beamswarm.sweep import run_sweep, sweep
-from beamswarm.sweep.core import SweepPlan, UnitDelay
+from beamswarm.sweeps import run_sweep, sweep
+from beamswarm.sweeps.core import SweepPlan, UnitDelay
 from conftest import ROOT, scenario_model
 
 distributed = pytest.importorskip("distributed")
 
 SCALAR = ROOT / "scenarios" / "scalar.toml"
-KW = dict(n_agents=[2, 3, 5], replicates=12, steps=10, seed=3, batch_size=6)
+KW = dict(n_agents=[2, 3, 5], replicates=12, steps=10, rng=3, batch_size=6)
 ARGS = ["--agents", "2,3,5", "--replicates", "12", "--steps", "10", "--seed", "3", "--batch-size", "6"]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT), "NUMBA_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
 
@@ -131,7 +131,7 @@ def test_two_workers_identical_to_serial_in_any_completion_order(cluster, refere
     """2 workers over tcp, units delayed so they finish out of order: sweep.csv byte-identical to
     the serial one; the in-memory sweep on the client and on Client.get_executor() agree too."""
     model = scenario_model("scalar")
-    plan = SweepPlan.make(agents=KW["n_agents"], replicates=12, steps=10, seed=3, policy="mfg", batch_size=6)
+    plan = SweepPlan.make(agents=KW["n_agents"], replicates=12, steps=10, rng=3, policy="mfg", batch_size=6)
     order = []
     run_sweep(model, out=tmp_path / "c", client=cluster.client, _delay=_shuffling_delay(plan),
               _after_batch=lambda N, b: order.append((N, b)), **KW)
@@ -229,7 +229,7 @@ def test_a_process_pool_gives_the_same_table():
 
 
 def test_import_beamswarm_does_not_import_dask():
-    code = ("import sys, beamswarm, beamswarm.sweep, beamswarm.cli, beamswarm.sweep.store;"
+    code = ("import sys, beamswarm, beamswarm.sweeps, beamswarm.cli, beamswarm.sweeps.store;"
             "bad = sorted(m for m in sys.modules if m.split('.')[0] in ('dask', 'distributed'));"
             "assert not bad, bad")
     p = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=120)

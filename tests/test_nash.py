@@ -275,7 +275,7 @@ def test_monte_carlo_of_the_nash_policy():
     shared-LoS scenarios: every testable check of the six comparisons (cost, the mean at T per state,
     ...) in ONE joint test (Holm) at family level alpha = 0.01. Fixed seeds."""
     from beamswarm.checks import JointTest
-    from beamswarm.compare import compare
+    from beamswarm.comparison import compare
 
     alpha, steps, R = 0.01, 20, 64
     rows = []
@@ -283,7 +283,7 @@ def test_monte_carlo_of_the_nash_policy():
         model = scenario_model(name)
         for N in (2, 10, 100):
             seed = 1000 + N + (7 if name == "shared_los" else 0)
-            cmp = compare(model, "nash", n_agents=N, replicates=R, steps=steps, rng=seed, exploitability=False)
+            cmp = compare(model, "nash", n_agents=N, replicates=R, steps=steps, rng=seed, exploitability="none")
             assert cmp.simulation.policy == "nash"
             # the exact value is the Nash equilibrium's own Euler expectation at this dt
             eq = nash_equilibrium(model, N, steps=steps)

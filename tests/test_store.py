@@ -15,13 +15,13 @@ import warnings
 import numpy as np
 import pytest
 
-from beamswarm.sweep import SweepError, SweepWarning, open_sweep, run_sweep
-from beamswarm.sweep.store import Store, batch_path
+from beamswarm.sweeps import SweepError, SweepWarning, open_sweep, run_sweep
+from beamswarm.sweeps.store import Store, batch_path
 from conftest import ROOT, scenario_model
 
 SCALAR = ROOT / "scenarios" / "scalar.toml"
 ARGS = ["--agents", "2,3", "--replicates", "6", "--steps", "5", "--seed", "4", "--batch-size", "3"]
-KW = dict(n_agents=[2, 3], replicates=6, steps=5, seed=4, batch_size=3)
+KW = dict(n_agents=[2, 3], replicates=6, steps=5, rng=4, batch_size=3)
 
 
 def sweep_cli(out, *extra, wait=True):
@@ -100,7 +100,7 @@ def test_batches_of_other_settings_are_refused(tmp_path):
     run_sweep(model, out=tmp_path, **KW)
     (tmp_path / "sweep.json").unlink()
     with pytest.raises(SweepError, match=r"other settings: seed 4 \(this sweep: 5\)"):
-        run_sweep(model, out=tmp_path, **{**KW, "seed": 5})
+        run_sweep(model, out=tmp_path, **{**KW, "rng": 5})
 
 
 def test_batches_of_another_sampler_are_refused(tmp_path):
@@ -354,11 +354,11 @@ def test_a_time_varying_model_sweeps_stores_and_resumes(tmp_path):
     schedules are stored in model.json, the fingerprint covers them, plot reads them back, and a
     resumed sweep gives the identical table."""
     from beamswarm.model import load_scenario
-    from beamswarm.sweep.core import model_fingerprint
-    from beamswarm.sweep.store import model_from_json
+    from beamswarm.sweeps.core import model_fingerprint
+    from beamswarm.sweeps.store import model_from_json
 
     model = load_scenario(ROOT / "scenarios" / "maneuver.toml").model
-    kw = dict(n_agents=[2, 3], replicates=6, steps=6, seed=4, batch_size=3)
+    kw = dict(n_agents=[2, 3], replicates=6, steps=6, rng=4, batch_size=3)
     whole = run_sweep(model, out=tmp_path / "a", **kw).table
     stored = model_from_json(json.loads((tmp_path / "a" / "model.json").read_text()))
     assert model_fingerprint(stored) == model_fingerprint(model) != model_fingerprint(model.base)

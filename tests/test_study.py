@@ -7,8 +7,8 @@ import sys
 import pandas as pd
 import pytest
 
-from beamswarm.sweep import SweepError
-from beamswarm.sweep.study import STATUS_COLUMNS, STUDY_COLUMNS, load_study, run_study, write_study_figures
+from beamswarm.sweeps import SweepError
+from beamswarm.sweeps.study import STATUS_COLUMNS, STUDY_COLUMNS, load_study, run_study, write_study_figures
 from conftest import ROOT
 
 STUDY = """
@@ -114,7 +114,7 @@ def test_study_cli(study_file, tmp_path):
     from beamswarm.cli import main
 
     study_file.write_text(study_file.read_text().replace("[0.5, 1.0, 1.5]", "[1.0]"))
-    assert main(["study", str(study_file), "--out", str(tmp_path / "o")]) == 0
+    assert main(["study", str(study_file), "--out", str(tmp_path / "o"), "--figures"]) == 0
     assert (tmp_path / "o" / "poa_vs_T.png").exists() and len(pd.read_csv(tmp_path / "o" / "study.csv")) == 9
 
 
@@ -141,7 +141,7 @@ def test_bad_values_and_sizes_are_refused_before_anything_is_written(study_file,
 def test_a_study_of_the_network_degree_has_one_row_per_graph(tmp_path):
     """network.degree = [2, 4] on the ring scenario wrote identical rows (the sweep ignored [network]):
     now each point is swept on its own ring, with that ring's exact gap."""
-    from beamswarm.compare import exact_reference
+    from beamswarm.comparison import exact_reference
     from beamswarm.model import load_scenario
     from beamswarm.network import NetworkSpec
 

@@ -5,7 +5,7 @@ the exact finite-N moments and costs at the run's ``dt`` (the exact expectation 
 estimator the engine computes) and in continuous time, the same at ``N = inf``, the
 exploitability, agent 0's exact best response when it deviates and the chaos distance with
 coupling. Every entry point that sets Monte Carlo beside exact theory (``compare``, sweeps, link
-reports and studies) takes its exact values from here; :func:`beamswarm.compare.exact_reference`
+reports and studies) takes its exact values from here; :func:`beamswarm.comparison.exact_reference`
 is this function.
 
 :func:`euler_rounding_tolerance` bounds the floating-point difference between the engine's and
@@ -40,6 +40,12 @@ class ExactReference:
 
     Attributes
     ----------
+    n_agents : int
+        ``N``.
+    on_graph : bool
+        The agents interact on a network that is not the complete graph: ``discrete`` and
+        ``continuous`` are then :class:`beamswarm.exact.GraphExactCost` (every agent's cost), else
+        :class:`beamswarm.exact.ExactCost` (agent 0 and the others).
     discrete, continuous : ExactCost or GraphExactCost
         Finite-N exact moments and costs at the run's ``dt`` and in continuous time (on an
         interaction network, :class:`beamswarm.exact.GraphExactCost`: every agent's cost).
@@ -62,6 +68,8 @@ class ExactReference:
         Why the exploitability is missing on a network (too large).
     """
 
+    n_agents: int
+    on_graph: bool
     discrete: object
     continuous: object
     limit_discrete: object
@@ -76,11 +84,6 @@ class ExactReference:
     exploitability_note: str | None = None
 
     @property
-    def on_graph(self) -> bool:
-        """The exact values are per agent on an interaction network (not the complete graph)."""
-        return hasattr(self.discrete, "J_agents")
-
-    @property
     def J_agent0_discrete(self) -> float:
         """Agent 0's exact cost at the run's ``dt``."""
         return float(self.discrete.J_agents[0]) if self.on_graph else self.discrete.J_agent0
@@ -90,8 +93,7 @@ class ExactReference:
         ex = self.continuous if which == "continuous" else self.discrete
         if self.on_graph:
             return np.asarray(ex.J_agents)
-        N = int(self.network["n_agents"])
-        return np.r_[ex.J_agent0, np.full(N - 1, ex.J_others)]
+        return np.r_[ex.J_agent0, np.full(self.n_agents - 1, ex.J_others)]
 
     @property
     def gap(self) -> float:
@@ -101,6 +103,19 @@ class ExactReference:
     @property
     def gap_continuous(self) -> float:
         return self.continuous.J_population - self.limit_continuous.J_population
+
+
+#: The values of ``exploitability=`` (:func:`exact_reference`, :func:`beamswarm.compare`, the link
+#: study): ``eps_N`` continuous and at ``dt``, continuous only, or not at all.
+EXPLOITABILITY = ("both", "continuous", "none")
+
+
+def check_exploitability(value) -> str:
+    """``value`` if it is one of :data:`EXPLOITABILITY`, else a one-line :class:`ModelError`."""
+    if isinstance(value, str) and value in EXPLOITABILITY:
+        return value
+    hint = f" ({'both' if value else 'none'!r} for {value!r})" if isinstance(value, bool) else ""
+    raise ModelError(f"exploitability: expected 'both', 'continuous' or 'none'{hint}, got {value!r}")
 
 
 def exact_reference(model, policy, *, n_agents, steps, deviator=None, exploitability="both", coupling=False,
@@ -117,13 +132,12 @@ def exact_reference(model, policy, *, n_agents, steps, deviator=None, exploitabi
     from dataclasses import replace
 
     from ..network import as_network
-    from .best_response import best_response
-    from .best_response import exploitability as eps_of
+    from .deviation import best_response
+    from .deviation import exploitability as eps_of
     from .chaos import exact_chaos
     from .moments import exact_cost
 
-    if exploitability not in ("both", "continuous", "none"):
-        raise ModelError(f"exploitability: expected 'both', 'continuous' or 'none', got {exploitability!r}")
+    check_exploitability(exploitability)
 
     pop = resolve_policy(model, policy, n_agents=n_agents)
     net = None if network is None else as_network(network, n_agents)
@@ -149,6 +163,7 @@ def exact_reference(model, policy, *, n_agents, steps, deviator=None, exploitabi
     discrete = exact_cost(model, pop, n_agents=n_agents, deviator=deviator, steps=steps)
     grid = discrete.times if isinstance(continuous_times, str) and continuous_times == "euler" else continuous_times
     return ExactReference(
+        n_agents=int(n_agents), on_graph=False,
         discrete=discrete,
         continuous=exact_cost(model, pop, n_agents=n_agents, deviator=deviator, times=grid),
         limit_discrete=limit[0], limit_continuous=limit[1],
@@ -184,6 +199,7 @@ def _graph_reference(model, pop, net, *, steps, deviator, exploitability) -> Exa
                     + ("one LQ problem of up to N n states" if one_agent else "one LQ problem of up to N n states "
                        "per agent") + ", beamswarm.exact.graph_exploitability)")
     return ExactReference(
+        n_agents=N, on_graph=True,
         discrete=graph_exact_cost(model, pop, network=net, steps=steps, deviator=dev),
         continuous=graph_exact_cost(model, pop, network=net, deviator=dev),
         limit_discrete=exact_cost(model, pop, n_agents=math.inf, steps=steps),

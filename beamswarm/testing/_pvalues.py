@@ -153,7 +153,7 @@ def power_two_sided_z(shift: float, alpha: float) -> float:
 # --------------------------------------------------------------------------- what the results carry
 def consistency_p_values(comparison) -> dict:
     """``{check label: p-value}`` of every Monte Carlo quantity of a
-    :class:`beamswarm.compare.Comparison` against its exact value at the run's ``dt``
+    :class:`beamswarm.comparison.Comparison` against its exact value at the run's ``dt``
     (NaN: the check is not testable)."""
     return {c.label: float(c.p_value) for c in comparison.checks}
 
@@ -222,7 +222,7 @@ def _fit_of(result):
 def slope_quantile(fit, level: float) -> float:
     """Two-sided ``level`` quantile of the law a :class:`beamswarm.stats.PowerLawFit` uses for its
     slope: normal for a weighted fit (known standard errors), Student t with ``n - 2`` degrees
-    of freedom otherwise (recognized from the fit's own interval)."""
+    of freedom otherwise (the fit's ``law``)."""
     from scipy.special import stdtrit
 
     if _normal_law(fit):
@@ -231,14 +231,13 @@ def slope_quantile(fit, level: float) -> float:
 
 
 def _normal_law(fit) -> bool:
-    q_fit = (fit.slope_ci[1] - fit.slope) / fit.slope_stderr
-    return math.isclose(q_fit, z_quantile(fit.level), rel_tol=1e-9)
+    return fit.law == "normal"
 
 
 def gap_rate_p_value(result, order: float = -1.0) -> float:
     """Two-sided p-value of ``H0: slope = order`` for the gap fit ``|gap| ~ c N^slope``.
 
-    ``result`` is a :class:`beamswarm.sweep.SweepResult` (its ``gap_fit``) or a
+    ``result`` is a :class:`beamswarm.sweeps.SweepResult` (its ``gap_fit``) or a
     :class:`beamswarm.stats.PowerLawFit`. With ``t = (slope - order) / se(slope)``, the p-value
     is ``P(|T| >= |t|)`` under the fit's law (:func:`slope_quantile`); the fit's ``1 - alpha``
     interval covers ``order`` exactly when ``p >= alpha``.

@@ -102,6 +102,8 @@ class Comparison:
     rounding : callable or None
         ``scale -> tolerance`` of a zero-variance check of this run (a model without noise;
         :func:`beamswarm.exact.run_rounding`), None for a random run.
+    tau, snr_db : float or None
+        The outage threshold and the SNR of the link checks at ``T``, when they were asked for.
     """
 
     simulation: object
@@ -112,6 +114,8 @@ class Comparison:
     label: str
     state_names: tuple
     rounding: object = field(default=None, compare=False)
+    tau: float | None = None
+    snr_db: float | None = None
 
     # ------------------------------------------------------------------ verdicts
     @property
@@ -252,11 +256,17 @@ class Comparison:
                          f"(continuous; J^N above is their mean)")
         if ref.exploitability is not None:
             over = " max over agents" if ref.on_graph else ""
-            lines.append(f"exploitability    {ref.exploitability:.6g} (eps_N{over}, continuous), "
-                         f"{ref.exploitability_discrete:.6g} (at dt)"
+            at_dt = "" if ref.exploitability_discrete is None else f", {ref.exploitability_discrete:.6g} (at dt)"
+            lines.append(f"exploitability    {ref.exploitability:.6g} (eps_N{over}, continuous){at_dt}"
                          + (f"; mean over agents {ref.exploitability_mean:.6g}" if ref.on_graph else ""))
         if ref.exploitability_note:
             lines.append(f"note: {ref.exploitability_note}")
+        for quantity, label, what in (("outage_T", "outage at T      ", f"P(h_T < {self.tau:g})" if self.tau else ""),
+                                      ("ber_T", "BER at T         ",
+                                       f"on-off keying at {self.snr_db:g} dB" if self.snr_db is not None else "")):
+            if what:
+                c = self.check(quantity)
+                lines.append(f"{label} {c.estimate:.6g} +- {c.stderr:.3g} (1 s.e.), exact {c.exact:.6g}: {what}")
         lines += self.joint.table()
         lines.append(self.joint.summary())
         if self.mean_field_note:
@@ -361,7 +371,7 @@ def make_checks(model, res, ref: ExactReference, *, alpha=DEFAULT_ALPHA, tau=Non
 
 def compare(model, policy=None, *, n_agents, replicates, steps=None, rng=None, deviator=None, coupling=False,
             threads=1, alpha=DEFAULT_ALPHA, save_every=None, progress=False, tau=None, snr_db=None, network=None,
-            exploitability=True, sampler=SAMPLER) -> Comparison:
+            exploitability="both", sampler=SAMPLER) -> Comparison:
     """Run the Monte Carlo engine and set it beside the exact finite-N theory.
 
     Parameters
@@ -375,8 +385,8 @@ def compare(model, policy=None, *, n_agents, replicates, steps=None, rng=None, d
         ``N >= 2`` agents, ``R >= 2`` independent replicates (standard errors need two).
     steps : int, optional
         Euler steps (default :data:`beamswarm.defaults.SIMULATION_STEPS`).
-    rng : None, int or numpy.random.Generator
-        Seed of the run (SPEC 7); the integer seed used is in ``simulation.seed``.
+    rng : None, int, numpy.random.SeedSequence or numpy.random.Generator
+        Seed of the run (:func:`beamswarm.seeding.resolve_seed`); the integer seed used is in ``simulation.seed``.
     deviator : str or AffinePolicy, optional
         Agent 0's policy; ``"best-response"`` is its exact best response at the run's ``dt``.
     coupling : bool
@@ -398,8 +408,10 @@ def compare(model, policy=None, *, n_agents, replicates, steps=None, rng=None, d
         The interaction graph (drawn at ``n_agents``), passed to the engine and to the exact
         theory (:func:`beamswarm.exact.graph_exact_cost` when it is not complete); ``coupling``
         and ``deviator="best-response"`` need the complete graph.
-    exploitability : bool
-        Also compute the exploitability of MFG policies (on a network: every agent's, when
+    exploitability : {"both", "continuous", "none"}
+        The exploitability of MFG policies in continuous time and at ``dt`` (default), in
+        continuous time only, or not at all (:data:`beamswarm.exact.EXPLOITABILITY`, as in
+        :func:`beamswarm.exact.exact_reference`; on a network: every agent's, when
         ``N n <= GRAPH_EXPLOITABILITY_LIMIT``).
     sampler : {"lanes", "sfc64"}
         The engine's normal sampler (:func:`beamswarm.engine.simulate`).
@@ -446,7 +458,7 @@ def compare(model, policy=None, *, n_agents, replicates, steps=None, rng=None, d
             raise ModelError(f"tau: the link checks need the complete graph's exact law of theta, not the "
                              f"interaction network '{net.label}'")
     ref = exact_reference(model, pop, n_agents=n_agents, steps=steps, deviator=deviator, network=net,
-                          exploitability="both" if exploitability else "none", coupling=coupling)
+                          exploitability=exploitability, coupling=coupling)
     dev = ref.best_response.policy if ref.best_response is not None else deviator
     res = simulate(model, pop, n_agents=n_agents, replicates=replicates, steps=steps, rng=rng, threads=threads,
                    coupling=coupling, deviator=dev, progress=progress, save_every=save_every, network=net,
@@ -458,7 +470,8 @@ def compare(model, policy=None, *, n_agents, replicates, steps=None, rng=None, d
                         policies=policies)
     return Comparison(simulation=res, reference=ref, joint=joint, solution_J=J, mean_field_note=note, label=label,
                       state_names=tuple(model.state_names),
-                      rounding=run_rounding(model, policies, steps=steps, n_agents=n_agents))
+                      rounding=run_rounding(model, policies, steps=steps, n_agents=n_agents),
+                      tau=None if tau is None else float(tau), snr_db=None if snr_db is None else float(snr_db))
 
 
 __all__ = ["compare", "Comparison", "Check", "JointTest", "ExactReference", "exact_reference", "mean_field_value",

@@ -4,17 +4,17 @@ A sweep is a set of *units of work* ``(N, b)``: batch ``b`` of ``batch_size`` re
 ``N`` agents, run with synchronous coupling and the engine seed :func:`point_seed` ``(seed, N,
 b)``. A unit's numbers are a pure function of (model, policy, N, b, seed, steps), so they do not
 depend on which other units ran, in what order, or where; a point's row is built from its
-batches in batch order. :func:`beamswarm.sweep.sweep` runs the units (here, on an executor or
-on a dask cluster: :mod:`beamswarm.sweep.execute`) and returns a :class:`SweepResult`;
-:mod:`beamswarm.sweep.store` wraps the same units with a folder that keeps each finished batch
+batches in batch order. :func:`beamswarm.sweeps.sweep` runs the units (here, on an executor or
+on a dask cluster: :mod:`beamswarm.sweeps.execute`) and returns a :class:`SweepResult`;
+:mod:`beamswarm.sweeps.store` wraps the same units with a folder that keeps each finished batch
 (resume, plots).
 
 Batch size
 ----------
 Unless ``batch_size`` is given, it is a function of the command alone
 (:func:`default_batch_size`): all replicates in one batch when their per-replicate save-grid
-paths fit the memory budget :data:`PATH_BUDGET` (``R (K + 1) (2 n + 3) <= 2**22`` values, the
-engine's own rule for keeping the paths that the gap's control variate needs), else the fewest
+paths fit the memory budget :data:`PATH_BUDGET` (``R (K + 1) (2 n + 3)`` values at most
+:data:`beamswarm.budget.PATH_VALUES`, the engine's own rule for keeping the paths that the gap's control variate needs), else the fewest
 equal batches that fit. Seeds derive from the batch index, so the batch size is part of the
 sweep's settings (recorded in ``sweep.json``); the same command gives the same batches, the
 same seeds and the same table on any machine.
@@ -29,7 +29,8 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from ..defaults import SAMPLER
+from ..budget import PATH_VALUES
+from ..defaults import SAMPLER, SAMPLERS
 from ..errors import BeamswarmError
 from ..policy import NASH_POLICIES, POLICIES, resolve_policy
 from ..stats import fit_power_law, stderr, z_quantile
@@ -66,12 +67,9 @@ GRAPH_BATCH_KEYS = ("cost", "mean_T", "mean_avg", "mean_second", "save_times", "
 
 
 #: Values of per-replicate save-grid paths one batch may keep: ``R * (steps + 1) * (2 n + 3)``.
-#: The engine (``beamswarm.engine.simulate``) keeps a run's paths only within this same
-#: budget (its private ``_PATH_LIMIT``, ``2**22``: 32 MiB of float64), and the gap's control
-#: variate needs them; kept here as a number of its own so the sweep does not reach into the
-#: engine's privates. If the engine's rule changes, change this with it
-#: (``tests/test_sweep.py::test_default_batch_keeps_the_paths`` checks the two agree).
-PATH_BUDGET = 2 ** 22
+#: The engine keeps a run's paths only within this same budget, and the gap's control variate
+#: needs them: both read :data:`beamswarm.budget.PATH_VALUES`.
+PATH_BUDGET = PATH_VALUES
 
 
 class SweepError(BeamswarmError, ValueError):
@@ -87,7 +85,7 @@ def default_batch_size(replicates: int, steps: int, n_states: int) -> int:
     """Replicates per batch when none is given: all of them if their paths fit :data:`PATH_BUDGET`,
     else the fewest equal batches that fit.
 
-    With ``cap = floor(2**22 / ((K + 1)(2 n + 3)))`` replicates per batch at most, the batch
+    With ``cap = floor(PATH_BUDGET / ((K + 1)(2 n + 3)))`` replicates per batch at most, the batch
     count is ``k = ceil(R / cap)`` and the size ``ceil(R / k) <= cap`` (the last batch may be
     smaller). E.g. the paper model (n = 2), K = 2000, R = 1000: cap = 299, k = 4, size 250.
     """
@@ -139,13 +137,21 @@ class SweepPlan:
     seed: int
     policy: str
     network: object = None
+    sampler: str = SAMPLER
 
     @classmethod
-    def make(cls, *, agents, replicates, steps, seed, policy, batch_size=None, n_states=None,
-             network=None) -> "SweepPlan":
+    def make(cls, *, agents, replicates, steps, rng, policy, batch_size=None, n_states=None,
+             network=None, sampler=SAMPLER) -> "SweepPlan":
         """A validated plan; ``batch_size=None`` takes :func:`default_batch_size` (which needs the
         model's state dimension ``n_states``). A given batch size whose paths exceed the budget
-        is refused when ``n_states`` is known. ``network``: see the class; a complete graph is None."""
+        is refused when ``n_states`` is known. ``network``: see the class; a complete graph is None.
+        ``rng``: an int or a SeedSequence (:func:`beamswarm.seeding.resolve_seed` with ``keyed``:
+        a Generator is refused), kept as the plan's integer ``seed``; ``sampler``: the engine's."""
+        from ..seeding import resolve_seed
+
+        seed = resolve_seed(rng, keyed=True, error=SweepError)
+        if sampler not in SAMPLERS:
+            raise SweepError(f"sampler: expected one of {', '.join(map(repr, SAMPLERS))}, got {sampler!r}")
         if policy not in POLICIES + NASH_POLICIES:
             raise SweepError(f"policy: expected one of {', '.join(POLICIES + NASH_POLICIES)}, got {policy!r}")
         replicates = int(replicates)
@@ -167,7 +173,7 @@ class SweepPlan:
                              f"paths; give a --batch-size of at most {cap}" if cap >= 2 else
                              f"steps: {steps} steps are too many to keep two replicates' mean paths; give fewer steps")
         return cls(agents=parse_agents(agents), replicates=replicates, batch_size=batch, steps=int(steps),
-                   seed=int(seed), policy=policy, network=sweep_network(network))
+                   seed=seed, policy=policy, network=sweep_network(network), sampler=sampler)
 
     @property
     def on_graph(self) -> bool:
@@ -269,12 +275,12 @@ def run_batch(model, policy, plan: SweepPlan, N: int, b: int, *, threads: int = 
     net = plan.network_at(N)
     if net is not None:
         res = simulate(model, policy, n_agents=N, replicates=R, steps=plan.steps, rng=point_seed(plan.seed, N, b),
-                       threads=threads, save_every=1, network=net)
+                       threads=threads, save_every=1, network=net, sampler=plan.sampler)
         return {"cost": res.cost, "gap_method": np.array(GRAPH_GAP_METHOD), "mean_T": res.mean_T,
                 "mean_avg": res.mean_avg, "mean_second": res.mean_second, "save_times": res.save_times,
                 "seed": np.array(res.seed)}
     res = simulate(model, policy, n_agents=N, replicates=R, steps=plan.steps, rng=point_seed(plan.seed, N, b),
-                   threads=threads, coupling=True, save_every=1)
+                   threads=threads, coupling=True, save_every=1, sampler=plan.sampler)
     if res.mean_paths is None:
         raise SweepError(f"batch_size: {R} replicates x {plan.steps + 1} steps are too many to keep the mean paths; "
                          f"give a smaller --batch-size")
@@ -324,7 +330,7 @@ def _hash_array(h, v) -> None:
 def unit_key(fingerprint: str, plan: SweepPlan, N: int, b: int) -> str:
     """A stable name for the unit ``(N, b)`` of ``plan`` on a model: the same unit, the same key, in
     any run; two sweeps of one model with other settings (seed, steps, ...) never share a key."""
-    settings = (plan.policy, plan.seed, plan.steps, plan.batch_size, plan.replicates, SAMPLER)
+    settings = (plan.policy, plan.seed, plan.steps, plan.batch_size, plan.replicates, plan.sampler)
     if plan.network is not None:
         settings += (repr(sorted(plan.network_record().items())),)
     settings = repr(settings).encode()
@@ -447,7 +453,7 @@ class ExactColumns:
 
     def __call__(self, N: int) -> dict:
         if N not in self._cache:
-            from ..compare import exact_reference
+            from ..comparison import exact_reference
 
             net = None if self.plan is None else self.plan.network_at(N)
             ref = exact_reference(self.model, self.policy_at(N), n_agents=N, steps=self.steps,

@@ -99,7 +99,7 @@ class MeanFieldSolution:
     J_parts : dict
         ``mean``, ``idiosyncratic`` and ``common`` parts of ``J``.
     iterations, differences, residual, status, success, message
-        As in the solver contract (:mod:`beamswarm.meanfield.solve`).
+        As in the solver contract (:mod:`beamswarm.meanfield.solver`).
     state_names : tuple of str
         The model's state names (components of ``eta`` and ``chi``).
     info : dict
@@ -327,7 +327,7 @@ SOLVERS = MappingProxyType({m.name: m for m in (
 METHODS = tuple(SOLVERS)
 
 
-def solve(model, *, concept: str, method: str = "decoupling", steps: int | None = None,
+def solve(model, concept: str, *, method: str = "decoupling", steps: int | None = None,
           damping: float | None = None, tol: float | None = None, max_iterations: int | None = None,
           raise_on_failure: bool = False) -> MeanFieldSolution:
     """Solve the mean field game (``concept="mfg"``) or control (``"mfc"``) problem.
