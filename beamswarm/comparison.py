@@ -43,7 +43,7 @@ from .checks import DEFAULT_ALPHA, Check, JointTest, UnitLaw, check_level, famil
 from .defaults import SAMPLER
 from .errors import ModelError
 from .exact import (BEST_RESPONSE, GRAPH_EXPLOITABILITY_AGENTS_LIMIT, GRAPH_EXPLOITABILITY_LIMIT, ExactReference,
-                    euler_rounding_tolerance, exact_reference, is_deterministic, run_rounding)
+                    check_exploitability, euler_rounding_tolerance, exact_reference, is_deterministic, run_rounding)
 from .policy import NASH_POLICIES, POLICIES, default_policy, resolve_policy
 from .tables import LongTable
 
@@ -427,6 +427,7 @@ def compare(model, policy=None, *, n_agents, replicates, steps=None, rng=None, d
         alpha = check_level(alpha, "alpha")
     except ValueError as exc:
         raise ModelError(str(exc), field="alpha") from None
+    check_exploitability(exploitability)
     if isinstance(replicates, int) and not isinstance(replicates, bool) and replicates < 2:
         raise ModelError(f"replicates: a comparison needs at least 2 replicates (standard errors), got {replicates}")
     if tau is not None:
@@ -457,12 +458,20 @@ def compare(model, policy=None, *, n_agents, replicates, steps=None, rng=None, d
         if tau is not None and not net.all_to_all:
             raise ModelError(f"tau: the link checks need the complete graph's exact law of theta, not the "
                              f"interaction network '{net.label}'")
-    ref = exact_reference(model, pop, n_agents=n_agents, steps=steps, deviator=deviator, network=net,
-                          exploitability=exploitability, coupling=coupling)
-    dev = ref.best_response.policy if ref.best_response is not None else deviator
+    def reference():
+        return exact_reference(model, pop, n_agents=n_agents, steps=steps, deviator=deviator, network=net,
+                               exploitability=exploitability, coupling=coupling)
+
+    # On the complete graph the Monte Carlo first, so that a run that blows up fails in seconds and
+    # not after the exact theory (a stiff model's takes minutes). The exact theory first for the
+    # best response (it is the deviator's policy) and on a network (whose refusals come from it).
+    ref = reference() if label == BEST_RESPONSE or (net is not None and not net.all_to_all) else None
+    dev = ref.best_response.policy if ref is not None and ref.best_response is not None else deviator
     res = simulate(model, pop, n_agents=n_agents, replicates=replicates, steps=steps, rng=rng, threads=threads,
                    coupling=coupling, deviator=dev, progress=progress, save_every=save_every, network=net,
                    return_final_states=tau is not None, sampler=sampler)
+    if ref is None:
+        ref = reference()
     J, note = (mean_field_value(model, pop.name, ref.limit_continuous.J_population) if pop.name in POLICIES + NASH_POLICIES
                else (float("nan"), None))
     policies = [pop] + ([] if dev is None else [resolve_policy(model, dev, "deviator", n_agents=n_agents)])

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from beamswarm import solve
-from beamswarm.errors import ModelError, ScenarioError
+from beamswarm.errors import ModelError, ScenarioError, SimulationError
 from beamswarm.model import load_scenario
 from beamswarm.model.scenario import MAX_SCENARIO_BYTES
 from conftest import ROOT, paper_model
@@ -118,6 +118,20 @@ def test_an_unstable_euler_step_is_an_error_not_a_number(tmp_path):
                          "--replicates", 20, "--steps", 100, "--seed", 1)
     assert code == 2 and len(err.strip().splitlines()) == 1, out + err
     assert "unstable at this step; use more steps" in err and "Warning" not in err
+
+
+def test_compare_fails_on_an_unstable_run_before_the_exact_theory(tmp_path, monkeypatch):
+    """The same unstable model through compare(): the Monte Carlo runs first on the complete graph,
+    so the overflow is reported before the exact theory (minutes on a stiff model) is computed."""
+    import beamswarm.comparison as comparison
+
+    def never(*args, **kwargs):
+        raise AssertionError("the exact theory was computed before the Monte Carlo")
+
+    monkeypatch.setattr(comparison, "exact_reference", never)
+    model = load_scenario(variant(tmp_path, SCALAR, "A = 0.5", "A = 1000.0")).model
+    with pytest.raises(SimulationError, match="unstable at this step"):
+        comparison.compare(model, "mfg", n_agents=5, replicates=20, steps=100, rng=1)
 
 
 @pytest.mark.parametrize("args,flag", [
