@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import functools
 import importlib
 import json
 import math
+import os
 import runpy
+import subprocess
 import sys
 from pathlib import Path
 
@@ -265,6 +268,23 @@ def test_kernel_cache_is_stamped_by_every_kernel_file(tmp_path):
         _jit.kernel(lambda: None)
 
 
+@pytest.mark.slow
+def test_a_run_compiles_only_its_own_bulk_pass(tmp_path):
+    """The drivers pick the pass from the type of ``spec`` (bulk.pass_spec): a run of the paper
+    model (no = 2, qo = 1) on an empty numba cache compiles that pass and none of the others
+    (slow: a cold compile of the engine)."""
+    code = ("import json; from beamswarm.engine import simulate; from beamswarm.engine._kernels import bulk\n"
+            "from beamswarm.policy import build_policy; from conftest import paper_model\n"
+            "m = paper_model(); simulate(m, build_policy(m, 'mfg'), n_agents=5, replicates=2, steps=3, rng=1)\n"
+            "print(json.dumps({f'{k[0]},{k[1]}': len(d.signatures) for k, d in bulk._FIXED.items()}"
+            " | {'generic': len(bulk.pass_generic.signatures)}))")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         cwd=Path(__file__).parent, env=env).stdout
+    compiled = {k: v for k, v in json.loads(out.splitlines()[-1]).items() if v}
+    assert compiled == {"2,1": 1}, compiled
+
+
 def pass_case(g, no, qo, rows, coupling, n=3, p=2, steps=4):
     """Kernel tuples for a bulk pass over the rows ``1 .. rows-1`` (chunk 1) of one replicate."""
     mats = np.zeros((kn.N_MATS, n, n))
@@ -300,10 +320,10 @@ def test_specialised_passes_match_the_generic_pass_bitwise():
             for update, save in ((True, False), (True, True), (False, True)):
                 generic, special, pieces = copy_batch(batch), copy_batch(batch), copy_batch(batch)
                 bulk.pass_generic(model, plan, generic, 2, 0, 1, 1, z, 0, 1, update, save, 0, rows - 1)
-                bulk.bulk_pass(model, plan, special, 2, 0, 1, 1, z, 0, 1, update, save, 0, rows - 1)
+                bulk.bulk_pass(bulk.pass_spec(no, qo), model, plan, special, 2, 0, 1, 1, z, 0, 1, update, save, 0, rows - 1)
                 # the chunk stepped in three pieces (the fused draws of run_chunked): the same sums
                 for k0, k1 in ((0, 5), (5, 6), (6, rows - 1)):
-                    bulk.bulk_pass(model, plan, pieces, 2, 0, 1, 1, z, 0, 1 + k0, update, save, k0, k1)
+                    bulk.bulk_pass(bulk.pass_spec(no, qo), model, plan, pieces, 2, 0, 1, 1, z, 0, 1 + k0, update, save, k0, k1)
                 case = f"no={no}, qo={qo}, coupling={coupling}, update={update}, save={save} (seed {SEED})"
                 for name in ("x", "y", "part"):
                     assert np.array_equal(getattr(generic, name), getattr(special, name)), f"{name}: {case}"
@@ -349,7 +369,7 @@ def test_overflow_flag_is_exact_at_the_threshold():
     flag = kn.part_width(no) - 1
     for value, flagged in ((kn.OVERFLOW, False), (np.nextafter(kn.OVERFLOW, np.inf), True), (np.nan, True),
                            (-0.9 * kn.OVERFLOW, False)):
-        for run in (bulk.pass_generic, bulk.bulk_pass):
+        for run in (bulk.pass_generic, functools.partial(bulk.bulk_pass, bulk.pass_spec(no, 0))):
             batch.x[...] = 1.0
             batch.x[0, 17, 1] = value
             run(model, plan, batch, 0, 0, 1, 1, z, 0, 0, True, False, 0, rows)

@@ -148,7 +148,7 @@ def test_specialised_graph_passes_match_the_generic_pass_bitwise():
             generic, special = (kg.GraphBatch(*(a.copy() for a in gb)) for _ in range(2))
             kg.graph_pass_generic(plan.kernel_model, plan.kernel_plan, graph, generic, 2, 0, 2, 0, z, 0, 0, terminal,
                                   save)
-            kg.graph_pass(plan.kernel_model, plan.kernel_plan, graph, special, 2, 0, 2, 0, z, 0, 0, terminal, save)
+            kg.graph_pass(kg.graph_spec(*case), plan.kernel_model, plan.kernel_plan, graph, special, 2, 0, 2, 0, z, 0, 0, terminal, save)
             what = f"case {case}, terminal={terminal}, save={save} (seed {SEED})"
             for name in ("x", "cost", "part"):
                 assert np.array_equal(getattr(generic, name), getattr(special, name)), f"{name}: {what}"

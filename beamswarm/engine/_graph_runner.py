@@ -49,6 +49,8 @@ class GraphRunner:
         self.plan = plan
         self.network = network
         self.graph = graph_arrays(network)
+        #: the drivers' ``spec``: selects (and compiles) the one graph pass of these sizes
+        self.spec = kg.graph_spec(plan.no, plan.qo, plan.n, plan.m)
 
     def store(self, count, keep_final):
         return _GraphStore(self.plan, count, keep_final)
@@ -79,7 +81,7 @@ class GraphRunner:
         for i0 in range(0, steps, kb):
             i1 = min(steps, i0 + kb)
             step_draws(plan, streams, i0, i1, z, dW0)
-            kg.graph_run_block(plan.kernel_model, plan.kernel_plan, self.graph, gb, i0, i1, z, dW0)
+            kg.graph_run_block(self.spec, plan.kernel_model, plan.kernel_plan, self.graph, gb, i0, i1, z, dW0)
             tick(Rb * (i1 - i0))
         if store.final is not None:
             self._final(gb, store.final[a:b])
@@ -115,7 +117,7 @@ class GraphRunner:
         try:
             for i0 in range(0, steps, _STEPS_PER_CALL):
                 i1 = min(steps, i0 + _STEPS_PER_CALL)
-                kg.graph_run_chunked(plan.kernel_model, plan.kernel_plan, self.graph, gb, i0, i1, chunk_streams)
+                kg.graph_run_chunked(self.spec, plan.kernel_model, plan.kernel_plan, self.graph, gb, i0, i1, chunk_streams)
                 tick(i1 - i0)
                 if gb.status[0] >= 0:
                     return

@@ -18,7 +18,8 @@ import os
 from pathlib import Path
 
 import numba
-from numba.core import caching
+from numba.core import caching, types
+from numba.core.registry import CPUDispatcher
 
 _HERE = Path(__file__).resolve().parent
 
@@ -93,6 +94,24 @@ class KernelCache(caching.FunctionCache):
             return self._load_overload(sig, target_context)
 
 
+class KernelDispatcher(CPUDispatcher):
+    """numba's CPU dispatcher, typing a call from compiled code on its arguments' plain types.
+
+    numba compiles a callee once per *literal* argument type it is called with (``f(x, 0)``
+    and ``f(x, i)`` are two specialisations, ``f(x, True)`` and ``f(x, False)`` two more),
+    each a full compile of the callee and of everything it calls. The kernels read no
+    argument as a compile-time constant (sizes that must be constant come from the types,
+    :func:`beamswarm.engine._kernels.bulk.bulk_pass`), so a call is typed on
+    ``types.unliteral`` of its arguments: one specialisation per call signature, a literal
+    converted at the call. The machine code is the same: the callee is linked into its caller
+    and optimised there with the constant in view.
+    """
+
+    def get_call_template(self, args, kws):
+        return super().get_call_template(tuple(types.unliteral(a) for a in args),
+                                         {k: types.unliteral(v) for k, v in kws.items()})
+
+
 def kernel(func=None, *, parallel=False, fastmath=False):
     """``numba.njit(cache=True, nogil=True, ...)`` whose cache is stamped by :data:`KERNEL_FILES`.
 
@@ -104,6 +123,7 @@ def kernel(func=None, *, parallel=False, fastmath=False):
         if path not in KERNEL_FILES:
             raise RuntimeError(f"kernel {f.__qualname__}: {path} is not one of the engine's KERNEL_FILES")
         dispatcher = numba.njit(cache=True, nogil=True, parallel=parallel, fastmath=fastmath)(f)
+        dispatcher.__class__ = KernelDispatcher  # a subclass that adds no state
         dispatcher._cache = KernelCache(dispatcher.py_func)
         return dispatcher
 

@@ -121,6 +121,8 @@ class _Plan:
         self.kernel_model = kn.Model(mats=mats, own=self.own, shr=self.shr, x0=self.x0, n=n, m=m, p=self.p,
                                      q0=self.q0e, qo=self.qo, pw=float(self.pw),
                                      width=kn.scratch_width(n, m, self.p))
+        #: the drivers' ``spec``: selects (and compiles) the one bulk pass of these sizes
+        self.pass_spec = kn.pass_spec(self.no, self.qo)
         step_mats = np.zeros((0,) + mats.shape)
         if tv is not None:
             step_mats, Phi, Phiy, H = self._time_varying(tv, mats, Kg, Lg, scale)

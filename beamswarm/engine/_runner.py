@@ -163,7 +163,7 @@ def _run_batch(plan, streams_of, lo, hi, store, s_lo, tick):
         dW0 = np.zeros((Rb, kb, plan.q0e))
         per_call = kb * max(1, _STEPS_PER_BLOCK_CALL // kb)
         for i0, i1 in _segments(steps, per_call, stops):
-            kn.run_block(plan.kernel_model, plan.kernel_plan, batch, i0, i1, z, dW0, own, common)
+            kn.run_block(plan.pass_spec, plan.kernel_model, plan.kernel_plan, batch, i0, i1, z, dW0, own, common)
             tick(Rb * (i1 - i0))
             _snapshot(plan, store, batch, i1, slice(a, b))
     else:
@@ -173,7 +173,7 @@ def _run_batch(plan, streams_of, lo, hi, store, s_lo, tick):
         none, no_common = np.zeros((0, 1, 4), dtype=np.uint64), np.zeros((0, 4), dtype=np.uint64)
         for i0, i1 in _segments(steps, kb, stops):
             step_draws(plan, streams, i0, i1, z, dW0)
-            kn.run_block(plan.kernel_model, plan.kernel_plan, batch, i0, i1, z, dW0, none, no_common)
+            kn.run_block(plan.pass_spec, plan.kernel_model, plan.kernel_plan, batch, i0, i1, z, dW0, none, no_common)
             tick(Rb * (i1 - i0))
             _snapshot(plan, store, batch, i1, slice(a, b))
     if store.final is not None:
@@ -206,7 +206,7 @@ def _run_chunked(plan, streams, r_local, store, threads, tick):
                         np.empty((G, CHUNK * max(plan.rank, 1))), np.zeros((1, plan.rank)), batch)
         _snapshot(plan, store, batch, 0, r)
         for i0, i1 in _segments(steps, _STEPS_PER_CALL, getattr(store, "state_steps", ())):
-            kn.run_chunked(plan.kernel_model, plan.kernel_plan, batch, i0, i1, chunk_streams)
+            kn.run_chunked(plan.pass_spec, plan.kernel_model, plan.kernel_plan, batch, i0, i1, chunk_streams)
             tick(i1 - i0)
             if batch.status[0] >= 0:
                 return

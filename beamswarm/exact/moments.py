@@ -228,7 +228,7 @@ def moment_scales(model, *, noise: float, weight: float):
 
 
 def _continuous(model, cp: Coupled, pop, dev, times) -> ExactCost:
-    from . import _kernels as _k  # numba
+    from . import _kernels as _k
 
     n, T = model.n, model.T
     n2 = 2 * n
@@ -299,7 +299,7 @@ def _continuous(model, cp: Coupled, pop, dev, times) -> ExactCost:
 
 # ------------------------------------------------------------------ Euler-Maruyama
 def _euler(model, cp: Coupled, pop, dev, steps: int) -> ExactCost:
-    from . import _kernels as _k  # numba
+    from . import _kernels as _k
 
     n, T = model.n, model.T
     n2 = 2 * n

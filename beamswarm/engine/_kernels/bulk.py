@@ -15,7 +15,7 @@ import numba
 import numpy as np
 from numba import types
 from numba.core import cgutils
-from numba.extending import intrinsic
+from numba.extending import intrinsic, overload
 
 from .._jit import kernel
 from .fastexp import exp_nonpositive
@@ -314,22 +314,38 @@ def make_pass(NO, QO):
 
 
 pass_generic = make_pass(0, 0)
-_pass_2_0, _pass_2_1, _pass_2_2, _pass_1_0, _pass_1_1 = (make_pass(no, qo) for no, qo in SPECIALISED)
+#: The fixed-size passes, by ``(no, qo)`` (made at import, compiled when a run first needs one).
+_FIXED = {case: make_pass(*case) for case in SPECIALISED}
 
 
-@kernel
-def bulk_pass(model, plan, batch, step, r0, r1, chunk, z, z_step, z_row, update, save, k0, k1):
-    """:func:`make_pass`'s pass for the model's sizes (the specialised one if there is one)."""
-    no, qo = batch.x.shape[2], model.qo
-    if no == 2 and qo == 0:
-        _pass_2_0(model, plan, batch, step, r0, r1, chunk, z, z_step, z_row, update, save, k0, k1)
-    elif no == 2 and qo == 1:
-        _pass_2_1(model, plan, batch, step, r0, r1, chunk, z, z_step, z_row, update, save, k0, k1)
-    elif no == 2 and qo == 2:
-        _pass_2_2(model, plan, batch, step, r0, r1, chunk, z, z_step, z_row, update, save, k0, k1)
-    elif no == 1 and qo == 0:
-        _pass_1_0(model, plan, batch, step, r0, r1, chunk, z, z_step, z_row, update, save, k0, k1)
-    elif no == 1 and qo == 1:
-        _pass_1_1(model, plan, batch, step, r0, r1, chunk, z, z_step, z_row, update, save, k0, k1)
-    else:
-        pass_generic(model, plan, batch, step, r0, r1, chunk, z, z_step, z_row, update, save, k0, k1)
+def pass_spec(no: int, qo: int) -> np.ndarray:
+    """The type marker of the pass for ``no`` own components and ``qo`` own noise columns: an
+    empty array whose *number of dimensions* names the case, ``2 + i`` for case ``i`` of
+    :data:`SPECIALISED`, 1 for the generic pass.
+
+    The drivers take it as their argument ``spec``; its type selects the pass when a driver is
+    compiled (:func:`bulk_pass`), so a run compiles only its own pass. (An array, not a tuple:
+    a ``prange`` body takes only arrays and scalars.)
+    """
+    case = SPECIALISED.index((no, qo)) if (no, qo) in SPECIALISED else -1
+    return np.zeros((0,) * (case + 2 if case >= 0 else 1))
+
+
+def _pass_of_ndim(ndim):
+    return _FIXED[SPECIALISED[ndim - 2]] if ndim >= 2 else pass_generic
+
+
+def bulk_pass(spec, model, plan, batch, step, r0, r1, chunk, z, z_step, z_row, update, save, k0, k1):
+    """:func:`make_pass`'s pass for the sizes of ``spec`` (:func:`pass_spec`)."""
+    _pass_of_ndim(spec.ndim)(model, plan, batch, step, r0, r1, chunk, z, z_step, z_row, update, save, k0, k1)
+
+
+@overload(bulk_pass)
+def _bulk_pass_typed(spec, model, plan, batch, step, r0, r1, chunk, z, z_step, z_row, update, save, k0, k1):
+    """In compiled code: the pass chosen from ``spec``'s type, the others never compiled."""
+    chosen = _pass_of_ndim(spec.ndim)
+
+    def impl(spec, model, plan, batch, step, r0, r1, chunk, z, z_step, z_row, update, save, k0, k1):
+        chosen(model, plan, batch, step, r0, r1, chunk, z, z_step, z_row, update, save, k0, k1)
+
+    return impl

@@ -88,7 +88,7 @@ def draw_steps(own, common, z, dW0, k):
 
 
 @kernel
-def run_block(model, plan, batch, i0, i1, z, dW0, own, common):
+def run_block(spec, model, plan, batch, i0, i1, z, dW0, own, common):
     """Steps ``i0 .. i1-1`` of a batch of replicates, in lockstep (and the terminal step if
     ``i1 == plan.n_steps``).
 
@@ -115,13 +115,13 @@ def run_block(model, plan, batch, i0, i1, z, dW0, own, common):
         save = plan.save_slot[step] >= 0
         for c in range(chunks):
             rows = chunk_rows[c + 1] - chunk_rows[c]
-            bulk_pass(model, plan, batch, step, 0, R, c, z, draw, chunk_rows[c] + 1, True, save, 0, rows)
+            bulk_pass(spec, model, plan, batch, step, 0, R, c, z, draw, chunk_rows[c] + 1, True, save, 0, rows)
         end_step(model, plan, batch, step, z, dW0, draw, 0, R)
     if i1 == plan.n_steps:
         theta_shared(model, batch, 0, R)
         for c in range(chunks):
             rows = chunk_rows[c + 1] - chunk_rows[c]
-            bulk_pass(model, plan, batch, 0, 0, R, c, z, 0, chunk_rows[c] + 1, False, True, 0, rows)
+            bulk_pass(spec, model, plan, batch, 0, 0, R, c, z, 0, chunk_rows[c] + 1, False, True, 0, rows)
         terminal(model, plan, batch)
 
 
@@ -159,7 +159,7 @@ def init_chunked(model, plan, init_mean, init_F, streams, bufs, zi0, batch):
 
 
 @kernel(parallel=True)
-def _chunk_passes(model, plan, batch, streams, step, update, save):
+def _chunk_passes(spec, model, plan, batch, streams, step, update, save):
     """Every chunk's pass, the groups in parallel; with ``update``, piece by piece, each piece's
     :data:`PIECE` agents drawn just before it is stepped (agent 0, the first of chunk 0, is not a
     bulk row: its draws go to ``z0``)."""
@@ -174,7 +174,7 @@ def _chunk_passes(model, plan, batch, streams, step, update, save):
         for c in range(groups[g], groups[g + 1]):
             rows = chunk_rows[c + 1] - chunk_rows[c]
             if not update:
-                bulk_pass(model, plan, batch, step, 0, 1, c, z, 0, 0, False, save, 0, rows)
+                bulk_pass(spec, model, plan, batch, step, 0, 1, c, z, 0, 0, False, save, 0, rows)
                 continue
             lo = c * CHUNK
             hi = min(n_agents, lo + CHUNK)
@@ -187,12 +187,12 @@ def _chunk_passes(model, plan, batch, streams, step, update, save):
                     skip = 1
                     for l in range(qo):
                         z0[0, 0, 0, l] = buf[l]
-                bulk_pass(model, plan, batch, step, 0, 1, c, z, 0, skip, True, save, a0 - lo - first + skip,
+                bulk_pass(spec, model, plan, batch, step, 0, 1, c, z, 0, skip, True, save, a0 - lo - first + skip,
                           a1 - lo - first)
 
 
 @kernel
-def run_chunked(model, plan, batch, i0, i1, streams):
+def run_chunked(spec, model, plan, batch, i0, i1, streams):
     """Steps ``i0 .. i1-1`` of one replicate (and its terminal step if ``i1 == plan.n_steps``),
     the chunks in parallel. Stops after a step that overflowed (``status[0] >= 0``)."""
     status = batch.status
@@ -200,11 +200,11 @@ def run_chunked(model, plan, batch, i0, i1, streams):
         if model.q0 > 0:
             fill_normals(streams.common, streams.dW0[0, 0])
         begin_step(model, plan, batch, step, streams.dW0, 0, 0, 1)
-        _chunk_passes(model, plan, batch, streams, step, True, plan.save_slot[step] >= 0)
+        _chunk_passes(spec, model, plan, batch, streams, step, True, plan.save_slot[step] >= 0)
         end_step(model, plan, batch, step, streams.z0, streams.dW0, 0, 0, 1)
         if status[0] >= 0:
             return
     if i1 == plan.n_steps:
         theta_shared(model, batch, 0, 1)
-        _chunk_passes(model, plan, batch, streams, 0, False, True)
+        _chunk_passes(spec, model, plan, batch, streams, 0, False, True)
         terminal(model, plan, batch)

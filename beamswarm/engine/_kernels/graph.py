@@ -38,6 +38,7 @@ from typing import NamedTuple
 import numba
 import numpy as np
 from numba import prange
+from numba.extending import overload
 
 from .._jit import kernel
 from .._normal import fill_normals
@@ -279,19 +280,36 @@ def make_graph_pass(NO, QO, NN, MM):
 
 
 graph_pass_generic = make_graph_pass(0, 0, 0, 0)
-_graph_pass_2_2_2_1, _graph_pass_1_1_2_1 = (make_graph_pass(*case) for case in SPECIALISED)
+#: The fixed-size graph passes, by ``(no, qo, n, m)`` (compiled when a run first needs one).
+_FIXED = {case: make_graph_pass(*case) for case in SPECIALISED}
 
 
-@kernel
-def graph_pass(model, plan, graph, gb, step, r0, r1, chunk, z, z_step, z_row, terminal, save):
-    """:func:`make_graph_pass`'s pass for the model's sizes (the specialised one if there is one)."""
-    no, qo, n, m = gb.x.shape[3], model.qo, model.n, model.m
-    if no == 2 and qo == 2 and n == 2 and m == 1:
-        _graph_pass_2_2_2_1(model, plan, graph, gb, step, r0, r1, chunk, z, z_step, z_row, terminal, save)
-    elif no == 1 and qo == 1 and n == 2 and m == 1:
-        _graph_pass_1_1_2_1(model, plan, graph, gb, step, r0, r1, chunk, z, z_step, z_row, terminal, save)
-    else:
-        graph_pass_generic(model, plan, graph, gb, step, r0, r1, chunk, z, z_step, z_row, terminal, save)
+def graph_spec(no: int, qo: int, n: int, m: int) -> np.ndarray:
+    """The type marker of the graph pass for these sizes: an empty array of ``2 + i``
+    dimensions for case ``i`` of :data:`SPECIALISED`, of 1 for the generic pass (see
+    :func:`.bulk.pass_spec`)."""
+    case = (no, qo, n, m)
+    return np.zeros((0,) * (SPECIALISED.index(case) + 2 if case in SPECIALISED else 1))
+
+
+def _graph_pass_of(ndim):
+    return _FIXED[SPECIALISED[ndim - 2]] if ndim >= 2 else graph_pass_generic
+
+
+def graph_pass(spec, model, plan, graph, gb, step, r0, r1, chunk, z, z_step, z_row, terminal, save):
+    """:func:`make_graph_pass`'s pass for the sizes of ``spec`` (:func:`graph_spec`)."""
+    _graph_pass_of(spec.ndim)(model, plan, graph, gb, step, r0, r1, chunk, z, z_step, z_row, terminal, save)
+
+
+@overload(graph_pass)
+def _graph_pass_typed(spec, model, plan, graph, gb, step, r0, r1, chunk, z, z_step, z_row, terminal, save):
+    """In compiled code: the pass chosen from ``spec``'s type, the others never compiled."""
+    chosen = _graph_pass_of(spec.ndim)
+
+    def impl(spec, model, plan, graph, gb, step, r0, r1, chunk, z, z_step, z_row, terminal, save):
+        chosen(model, plan, graph, gb, step, r0, r1, chunk, z, z_step, z_row, terminal, save)
+
+    return impl
 
 
 @kernel
@@ -353,7 +371,7 @@ def graph_end(model, plan, gb, step, terminal, r0, r1):
 
 
 @kernel
-def graph_run_block(model, plan, graph, gb, i0, i1, z, dW0):
+def graph_run_block(spec, model, plan, graph, gb, i0, i1, z, dW0):
     """Steps ``i0 .. i1-1`` of a batch of replicates in lockstep, chunk after chunk (and the
     terminal step if ``i1 == plan.n_steps``); ``z[r, i - i0]`` holds the own-noise draws of the
     N agents at step ``i`` (agent 0 first), ``dW0[r, i - i0]`` the common-noise draw."""
@@ -364,16 +382,16 @@ def graph_run_block(model, plan, graph, gb, i0, i1, z, dW0):
         graph_begin(model, gb, dW0, draw, 0, R)
         save = plan.save_slot[step] >= 0
         for c in range(chunks):
-            graph_pass(model, plan, graph, gb, step, 0, R, c, z, draw, c * CHUNK, False, save)
+            graph_pass(spec, model, plan, graph, gb, step, 0, R, c, z, draw, c * CHUNK, False, save)
         graph_end(model, plan, gb, step, False, 0, R)
     if i1 == plan.n_steps:
         for c in range(chunks):
-            graph_pass(model, plan, graph, gb, plan.n_steps, 0, R, c, z, 0, 0, True, True)
+            graph_pass(spec, model, plan, graph, gb, plan.n_steps, 0, R, c, z, 0, 0, True, True)
         graph_end(model, plan, gb, plan.n_steps, True, 0, R)
 
 
 @kernel(parallel=True)
-def _graph_chunk_passes(model, plan, graph, gb, streams, step, terminal, save):
+def _graph_chunk_passes(spec, model, plan, graph, gb, streams, step, terminal, save):
     """Every chunk's draws (unless ``terminal``) and pass for one replicate, the groups in parallel."""
     groups, states, bufs = streams.groups, streams.states, streams.bufs
     n_agents = gb.x.shape[2]
@@ -387,11 +405,11 @@ def _graph_chunk_passes(model, plan, graph, gb, streams, step, terminal, save):
             hi = min(n_agents, lo + CHUNK)
             if not terminal:
                 fill_normals(states[c], buf[:(hi - lo) * qo])
-            graph_pass(model, plan, graph, gb, step, 0, 1, c, z, 0, 0, terminal, save)
+            graph_pass(spec, model, plan, graph, gb, step, 0, 1, c, z, 0, 0, terminal, save)
 
 
 @kernel
-def graph_run_chunked(model, plan, graph, gb, i0, i1, streams):
+def graph_run_chunked(spec, model, plan, graph, gb, i0, i1, streams):
     """Steps ``i0 .. i1-1`` of one replicate (and its terminal step if ``i1 == plan.n_steps``),
     the chunks in parallel, each drawing from its own stream. Stops after a step that
     overflowed (``status[0] >= 0``)."""
@@ -400,10 +418,10 @@ def graph_run_chunked(model, plan, graph, gb, i0, i1, streams):
         if model.q0 > 0:
             fill_normals(streams.common, streams.dW0[0, 0])
         graph_begin(model, gb, streams.dW0, 0, 0, 1)
-        _graph_chunk_passes(model, plan, graph, gb, streams, step, False, plan.save_slot[step] >= 0)
+        _graph_chunk_passes(spec, model, plan, graph, gb, streams, step, False, plan.save_slot[step] >= 0)
         graph_end(model, plan, gb, step, False, 0, 1)
         if status[0] >= 0:
             return
     if i1 == plan.n_steps:
-        _graph_chunk_passes(model, plan, graph, gb, streams, plan.n_steps, True, True)
+        _graph_chunk_passes(spec, model, plan, graph, gb, streams, plan.n_steps, True, True)
         graph_end(model, plan, gb, plan.n_steps, True, 0, 1)
