@@ -168,6 +168,7 @@ class Comparison:
             "power_T": res.power_mean[-1],
             "normals": res.normals,
             "wall_time_s": res.wall_time,
+            "compile_time_s": res.compile_time,
             "agent_steps_per_s": res.agent_steps_per_s,
         }
         if ref.exploitability is not None:

@@ -25,7 +25,7 @@ from beamswarm.errors import BeamswarmError, ModelError, SimulationError
 from beamswarm.meanfield._continuous import dense
 from beamswarm.model import LQModel, load_scenario
 from beamswarm.policy import AffinePolicy, build_policy
-from conftest import SCENARIOS, paper_model
+from conftest import ROOT, SCENARIOS, paper_model
 
 ROOT = Path(__file__).resolve().parents[1]
 SEED = 20240611
@@ -264,6 +264,12 @@ def test_kernel_cache_is_stamped_by_every_kernel_file(tmp_path):
         assert d._cache._impl.locator.get_source_stamp() == _jit.source_stamp()
     for d in (kn.run_block, kn.run_chunked, kn.init_chunked):
         assert isinstance(d._cache, _jit.KernelCache)
+    # each case of a generated pass has a name of its own: numba's symbols are qualified name and a
+    # per-process counter, so cases compiled by two processes must not share a name (the cache
+    # would hand one case the other's code)
+    from beamswarm.engine._kernels import graph as kg
+    passes = [bulk.pass_generic, *bulk._FIXED.values(), kg.graph_pass_generic, *kg._FIXED.values()]
+    assert len({d.py_func.__qualname__ for d in passes}) == len(passes)
     with pytest.raises(RuntimeError, match="KERNEL_FILES"):
         _jit.kernel(lambda: None)
 
@@ -271,7 +277,7 @@ def test_kernel_cache_is_stamped_by_every_kernel_file(tmp_path):
 @pytest.mark.slow
 def test_a_run_compiles_only_its_own_bulk_pass(tmp_path):
     """The drivers pick the pass from the type of ``spec`` (bulk.pass_spec): a run of the paper
-    model (no = 2, qo = 1) on an empty numba cache compiles that pass and none of the others
+    model (no = 2, qo = 2) on an empty numba cache compiles that pass and none of the others
     (slow: a cold compile of the engine)."""
     code = ("import json; from beamswarm.engine import simulate; from beamswarm.engine._kernels import bulk\n"
             "from beamswarm.policy import build_policy; from conftest import paper_model\n"
@@ -279,10 +285,40 @@ def test_a_run_compiles_only_its_own_bulk_pass(tmp_path):
             "print(json.dumps({f'{k[0]},{k[1]}': len(d.signatures) for k, d in bulk._FIXED.items()}"
             " | {'generic': len(bulk.pass_generic.signatures)}))")
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
-                         cwd=Path(__file__).parent, env=env).stdout
-    compiled = {k: v for k, v in json.loads(out.splitlines()[-1]).items() if v}
-    assert compiled == {"2,1": 1}, compiled
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                          cwd=Path(__file__).parent, env=env)
+    compiled = {k: v for k, v in json.loads(done.stdout.splitlines()[-1]).items() if v}
+    assert compiled == {"2,2": 1}, compiled
+    # it said so first, on stderr, in one line
+    assert done.stderr.splitlines()[0].startswith("compiling the engine for this machine, once: about "), done.stderr
+
+
+def test_first_call_is_timed_apart_and_warmup_compiles_ahead(tmp_path):
+    """A run reports its kind's first-call seconds in compile_times (0 once the process ran that
+    kind), apart from wall_time; `beamswarm warmup` records every kind it compiled beside the
+    kernel cache, so that a later first run of those kinds prints no compile notice."""
+    from beamswarm.engine import _warm
+
+    model = paper_model()
+    policy = build_policy(model, "mfg")
+    first = simulate(model, policy, n_agents=3, replicates=2, steps=4, rng=1)
+    (kind,) = first.compile_times
+    assert kind == f"complete-block-{kn.pass_spec(2, 2).ndim}" and first.compile_time >= 0.0
+    again = simulate(model, policy, n_agents=3, replicates=2, steps=4, rng=1)
+    assert again.compile_times == {kind: 0.0}
+    assert np.array_equal(first.cost, again.cost)
+    done = subprocess.run([sys.executable, "-m", "beamswarm", "warmup", "--no-networks",
+                           str(ROOT / "scenarios" / "paper.toml")], capture_output=True, text=True, check=True)
+    lines = done.stdout.splitlines()
+    assert lines[-1].startswith("engine ready: 2 kind(s)"), done.stdout
+    assert {line.split()[1] for line in lines[:-1]} == {kind, kind.replace("block", "chunked")}
+    assert {kind, kind.replace("block", "chunked")} <= set(json.loads(_warm._marker().read_text()))
+    done = subprocess.run([sys.executable, "-m", "beamswarm", "simulate", str(ROOT / "scenarios" / "paper.toml"), "--agents",
+                           "3", "--replicates", "2", "--steps", "4", "--seed", "1", "--json"],
+                          capture_output=True, text=True, check=True)
+    assert "compiling the engine" not in done.stderr
+    out = json.loads(done.stdout)
+    assert out["compile_time_s"] >= 0.0 and out["wall_time_s"] >= 0.0
 
 
 def pass_case(g, no, qo, rows, coupling, n=3, p=2, steps=4):

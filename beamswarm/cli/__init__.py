@@ -26,8 +26,9 @@ from . import simulate as _simulate
 from . import solve as _solve
 from . import study as _study
 from . import sweep as _sweep
+from . import warmup as _warmup
 
-_COMMANDS = [_solve, _simulate, _sweep, _study, _bench, _link, _nash]
+_COMMANDS = [_solve, _simulate, _sweep, _study, _bench, _link, _nash, _warmup]
 
 #: Exit statuses of :func:`main`.
 EXIT_ERROR, EXIT_INTERNAL, EXIT_PIPE, EXIT_INTERRUPT = 2, 1, 141, 130

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -85,7 +85,8 @@ class SimulationResult:
     states, state_times : ndarray (R, S, N, n), (S,) or None
         Every agent's state at the steps asked for with ``state_steps``, and their times.
     wall_time, agent_steps_per_s : float
-        Wall-clock seconds of the run, and ``N * R * steps / wall_time``.
+        Wall-clock seconds of the run, and ``N * R * steps / wall_time`` (neither counts the first
+        call's compile, see ``compile_time``).
     """
 
     policy: str
@@ -126,6 +127,9 @@ class SimulationResult:
     wall_time: float
     agent_steps_per_s: float
     network: dict | None = None
+    #: seconds of each kind's first call in this process (compile, or load from numba's cache),
+    #: ``{kind: s}`` (:mod:`beamswarm.engine._warm`); not part of ``wall_time``
+    compile_times: dict = field(default_factory=dict)
     cost_agents: np.ndarray | None = None
     cost_agents_mean: np.ndarray | None = None
     cost_agents_stderr: np.ndarray | None = None
@@ -136,6 +140,11 @@ class SimulationResult:
     state_times: np.ndarray | None = None
 
     # ------------------------------------------------------------------ summaries
+    @property
+    def compile_time(self) -> float:
+        """Seconds of this run's first calls (compile, or load from numba's cache), apart from ``wall_time``."""
+        return float(sum(self.compile_times.values()))
+
     @property
     def cost_mean(self) -> float:
         """Monte Carlo estimate of the per-agent expected cost."""

@@ -61,6 +61,7 @@ from .. import budget
 from ..defaults import SAMPLER, SIMULATION_STEPS
 from ..errors import SimulationError
 from ..policy import resolve_policy
+from . import _warm
 from ._plan import _Plan
 from ._rng import check_sampler, resolve_seed
 from ..model.timevar import is_time_varying
@@ -274,6 +275,19 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
         runner = GraphRunner(plan, net)
         new_store = lambda count: runner.store(count, return_final_states)  # noqa: E731
         run_replicates, run_chunked = runner.run_replicates, runner.run_chunked
+    S = plan.n_saves
+    keep_paths = R * S * plan.grid_width <= _PATH_LIMIT
+    block = R if keep_paths else max(1, _PATH_LIMIT // (S * plan.grid_width))
+    compile_times = {}
+    if not _warm.inside:  # the first call of each kind of run, timed apart (compile or cache load)
+        for size in sorted({min(R, block), R % block or block}):
+            chunked = not (plan.nchunks == 1 or size >= 4 * threads or injected)
+            key = _warm.kind_key(plan, net is not None, chunked)
+            tiny = _warm.tiny_sizes(chunked, net is not None)
+            tiny_net = None if net is None else _warm.tiny_network()
+            compile_times[key] = _warm.first_call(key, lambda: simulate(
+                model, policy, rng=0, threads=threads, deviator=deviator, coupling=coupling, network=tiny_net,
+                sampler=sampler, **tiny))
     t_start = time.perf_counter()
 
     def streams_of(lo, hi):
@@ -282,9 +296,6 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
             return [_InjectedStreams(plan, noise, r) for r in range(lo, hi)]
         return _RandomStreams.block(plan, seed, offset + lo, hi - lo)
 
-    S = plan.n_saves
-    keep_paths = R * S * plan.grid_width <= _PATH_LIMIT
-    block = R if keep_paths else max(1, _PATH_LIMIT // (S * plan.grid_width))
     bar = None
     if progress and sys.stderr.isatty():
         from tqdm import tqdm
@@ -384,6 +395,7 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
         normals=0 if injected else plan.normals(R),
         wall_time=wall,
         agent_steps_per_s=N * R * n_steps / wall if wall > 0 else float("inf"),
+        compile_times=compile_times,
         sampler=None if injected else sampler,
         theta_sq_T_replicates=theta_sq_T,
         power_T_replicates=power_T,

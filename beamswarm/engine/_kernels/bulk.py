@@ -219,7 +219,6 @@ def make_pass(NO, QO):
     # scratch: Phi, Phiy (no^2 each), Do (no qo), c, cy, ref, refy, xn, yn (no each), sums (2 no + 2 no^2)
     SCRATCH = 2 * NO * NO + NO * QO + 6 * NO + 2 * NO + 2 * NO * NO
 
-    @kernel
     def bulk_pass(model, plan, batch, step, r0, r1, chunk, z, z_step, z_row, update, save, k0, k1):
         if k0 == 0:
             _start_pass(model, plan, batch, r0, r1, chunk, save)
@@ -310,7 +309,11 @@ def make_pass(NO, QO):
                     clear = clear and np.sqrt(s[f_sum + o_t2 + a * no + a]) + abs(s[f_refy + a]) <= HALF_OVERFLOW
             part[r, chunk, o_flag] = 0.0 if clear else scan_overflow(x, y, r, lo, hi, coupling)
 
-    return bulk_pass
+    # A name of its own per case: numba names compiled functions by qualified name and a counter
+    # of the compiling process, so two cases compiled by different processes could otherwise
+    # carry the same symbol, and the second loaded from the cache would run the first's code.
+    bulk_pass.__name__ = bulk_pass.__qualname__ = "bulk_pass_" + "_".join(map(str, (NO, QO)))
+    return kernel(bulk_pass)
 
 
 pass_generic = make_pass(0, 0)

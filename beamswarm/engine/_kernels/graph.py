@@ -135,7 +135,6 @@ def make_graph_pass(NO, QO, NN, MM):
     COEFFS = 3 * NN * NN + MM * MM + 2 * NO * NN + NO * MM + NO * QO + 2 * MM * (2 * NN + 1)
     VECTORS = 3 * NN + MM + NO
 
-    @kernel
     def graph_pass(model, plan, graph, gb, step, r0, r1, chunk, z, z_step, z_row, terminal, save):
         mats, gains, own, p, pw = model.mats, plan.gains, model.own, model.p, model.pw
         indptr, indices, weights = graph.indptr, graph.indices, graph.weights
@@ -276,7 +275,11 @@ def make_graph_pass(NO, QO, NN, MM):
             part[r, chunk, no + 1] = pw_sum
             part[r, chunk, no + 2] = flag
 
-    return graph_pass
+    # A name of its own per case: numba names compiled functions by qualified name and a counter
+    # of the compiling process, so two cases compiled by different processes could otherwise
+    # carry the same symbol, and the second loaded from the cache would run the first's code.
+    graph_pass.__name__ = graph_pass.__qualname__ = "graph_pass_" + "_".join(map(str, (NO, QO, NN, MM)))
+    return kernel(graph_pass)
 
 
 graph_pass_generic = make_graph_pass(0, 0, 0, 0)
