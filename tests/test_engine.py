@@ -310,9 +310,10 @@ def test_first_call_is_timed_apart_and_warmup_compiles_ahead(tmp_path):
     done = subprocess.run([sys.executable, "-m", "beamswarm", "warmup", "--no-networks",
                            str(ROOT / "scenarios" / "paper.toml")], capture_output=True, text=True, check=True)
     lines = done.stdout.splitlines()
-    assert lines[-1].startswith("engine ready: 2 kind(s)"), done.stdout
-    assert {line.split()[1] for line in lines[:-1]} == {kind, kind.replace("block", "chunked")}
-    assert {kind, kind.replace("block", "chunked")} <= set(json.loads(_warm._marker().read_text()))
+    kinds = {kind, kind.replace("block", "chunked"), kind.replace("block", "chunked-serial")}
+    assert lines[-1].startswith("engine ready: 3 kind(s)"), done.stdout
+    assert {line.split()[1] for line in lines[:-1]} == kinds
+    assert kinds <= set(json.loads(_warm._marker().read_text()))
     done = subprocess.run([sys.executable, "-m", "beamswarm", "simulate", str(ROOT / "scenarios" / "paper.toml"), "--agents",
                            "3", "--replicates", "2", "--steps", "4", "--seed", "1", "--json"],
                           capture_output=True, text=True, check=True)
@@ -744,3 +745,20 @@ def test_a_model_without_outputs_runs_and_reports_no_tracking_metrics():
         np.testing.assert_array_equal(a.cost, b.cost, err_msg=f"seed {SEED}")
         assert b.theta_mean.shape == (b.save_times.size, 0)
         assert np.all(np.isnan(b.theta_sq_mean)) and np.all(np.isnan(b.power_mean))
+
+
+def test_chunked_replicates_side_by_side_match_one_thread_bitwise():
+    """Replicates of several chunks run one per thread (no barrier between threads) when there are
+    as many as threads, each chunk in turn: the numbers of one thread (serial chunked driver) and
+    of the chunk-parallel driver (one replicate on two threads), bit for bit."""
+    model = paper_model()
+    policy = build_policy(model, "mfg")
+    kw = dict(n_agents=CHUNK + 5, steps=3, rng=11, coupling=True)
+    one = simulate(model, policy, replicates=2, threads=1, **kw)
+    two = simulate(model, policy, replicates=2, threads=2, **kw)
+    assert "complete-chunked-serial-4" in one.compile_times and "complete-chunked-serial-4" in two.compile_times
+    for name in ("cost", "cost_agent0", "twin_cost", "mean_T", "power_T_replicates", "chaos_T_replicates"):
+        assert np.array_equal(getattr(one, name), getattr(two, name)), name
+    split = simulate(model, policy, replicates=1, threads=2, **kw)  # one replicate, chunks over two threads
+    assert "complete-chunked-4" in split.compile_times
+    assert np.array_equal(split.cost, one.cost[:1]) and np.array_equal(split.mean_T, one.mean_T[:1])

@@ -199,20 +199,24 @@ def _run_chunked(plan, streams, r_local, store, threads, tick):
         states=np.ascontiguousarray(streams.own),
         common=streams.common_state if streams.common_state is not None else np.zeros(4, dtype=np.uint64),
         bufs=np.empty((G, kn.PIECE * plan.qo)), z0=np.zeros((1, 1, 1, plan.qo)), dW0=np.zeros((1, 1, plan.q0e)))
+    serial = G == 1  # one thread: the serial kernels (no parallel region, nothing to wait for)
+    init, run = (kn.init_chunked_serial, kn.run_chunked_serial) if serial else (kn.init_chunked, kn.run_chunked)
     previous = numba.get_num_threads()
-    numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
+    if not serial:
+        numba.set_num_threads(max(1, min(threads, numba.config.NUMBA_NUM_THREADS)))
     try:
-        kn.init_chunked(plan.kernel_model, plan.kernel_plan, plan.init_mean, plan.init_F, chunk_streams,
+        init(plan.kernel_model, plan.kernel_plan, plan.init_mean, plan.init_F, chunk_streams,
                         np.empty((G, CHUNK * max(plan.rank, 1))), np.zeros((1, plan.rank)), batch)
         _snapshot(plan, store, batch, 0, r)
         for i0, i1 in _segments(steps, _STEPS_PER_CALL, getattr(store, "state_steps", ())):
-            kn.run_chunked(plan.pass_spec, plan.kernel_model, plan.kernel_plan, batch, i0, i1, chunk_streams)
+            run(plan.pass_spec, plan.kernel_model, plan.kernel_plan, batch, i0, i1, chunk_streams)
             tick(i1 - i0)
             if batch.status[0] >= 0:
                 return
             _snapshot(plan, store, batch, i1, r)
     finally:
-        numba.set_num_threads(previous)
+        if not serial:
+            numba.set_num_threads(previous)
     if store.final is not None:
         _final_states(plan, batch.st[:, :n], batch.x, store.final[r])
         if store.final_twin is not None:

@@ -36,10 +36,11 @@ _done: dict[str, float] = {}
 inside = False
 
 
-def kind_key(plan, network: bool, chunked: bool) -> str:
-    """What a run compiles: driver, graph and pass case."""
+def kind_key(plan, network: bool, chunked: bool, serial: bool = False) -> str:
+    """What a run compiles: driver (``serial``: the chunked driver in one thread), graph and pass case."""
     spec = plan.pass_spec.ndim if not network else kn_graph_spec(plan).ndim
-    return f"{'graph' if network else 'complete'}-{'chunked' if chunked else 'block'}-{spec}"
+    driver = "block" if not chunked else "chunked-serial" if serial and not network else "chunked"
+    return f"{'graph' if network else 'complete'}-{driver}-{spec}"
 
 
 def kn_graph_spec(plan):
@@ -140,10 +141,10 @@ def warmup(models=None, *, networks=True, threads=2, out=None) -> dict:
     times = {}
     for model in models:
         policy = build_policy(model, "mfg")
-        for chunked in (False, True):
+        for chunked, t in ((False, threads), (True, threads), (True, 1)):
             graphs = networks and not is_time_varying(model)  # networks take constant coefficients
             for net in ((None, tiny_network()) if graphs else (None,)):
-                res = simulate(model, policy, rng=0, threads=threads, network=net,
+                res = simulate(model, policy, rng=0, threads=t, network=net,
                                **tiny_sizes(chunked, net is not None))
                 for kind, seconds in res.compile_times.items():
                     if kind not in times:

@@ -278,15 +278,19 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
     S = plan.n_saves
     keep_paths = R * S * plan.grid_width <= _PATH_LIMIT
     block = R if keep_paths else max(1, _PATH_LIMIT // (S * plan.grid_width))
+    def side_by_side(count):
+        """Whether ``count`` chunked replicates run one per thread (else each split over the threads)."""
+        return net is None and threads > 1 and count >= threads
+
     compile_times = {}
     if not _warm.inside:  # the first call of each kind of run, timed apart (compile or cache load)
         for size in sorted({min(R, block), R % block or block}):
             chunked = not (plan.nchunks == 1 or size >= 4 * threads or injected)
-            key = _warm.kind_key(plan, net is not None, chunked)
+            key = _warm.kind_key(plan, net is not None, chunked, chunked and (threads == 1 or side_by_side(size)))
             tiny = _warm.tiny_sizes(chunked, net is not None)
             tiny_net = None if net is None else _warm.tiny_network()
             compile_times[key] = _warm.first_call(key, lambda: simulate(
-                model, policy, rng=0, threads=threads, deviator=deviator, coupling=coupling, network=tiny_net,
+                model, policy, rng=0, threads=1 if "serial" in key else threads, deviator=deviator, coupling=coupling, network=tiny_net,
                 sampler=sampler, **tiny))
     t_start = time.perf_counter()
 
@@ -311,6 +315,13 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
             store = new_store(s_hi - s_lo)
             if plan.nchunks == 1 or s_hi - s_lo >= 4 * threads or injected:
                 run_replicates(plan, streams_of, s_lo, s_hi, store, pool, threads, tick)
+            elif side_by_side(s_hi - s_lo):
+                # one replicate per thread, its chunks in turn: no barrier between threads (a
+                # descheduled thread delays only its own replicate)
+                jobs = [pool.submit(run_chunked, plan, streams_of(r, r + 1)[0], r - s_lo, store, 1, tick)
+                        for r in range(s_lo, s_hi)]
+                for job in jobs:
+                    job.result()
             else:
                 for r in range(s_lo, s_hi):
                     run_chunked(plan, streams_of(r, r + 1)[0], r - s_lo, store, threads, tick)

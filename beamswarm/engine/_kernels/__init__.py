@@ -81,12 +81,13 @@ replicates ``r0..r1-1`` itself, so that entering it costs once per step and batc
 """
 
 from .bulk import pass_spec
-from .drivers import PIECE, draw_initial, init_block, init_chunked, run_block, run_chunked
+from .drivers import (PIECE, draw_initial, init_block, init_chunked, init_chunked_serial, run_block, run_chunked,
+                      run_chunked_serial)
 from .layout import (MAT_A, MAT_B, MAT_C, MAT_D0, MAT_DO, MAT_GAMMA, MAT_Q, MAT_Q_T, MAT_QBAR, MAT_QBAR_T, MAT_R,
                      MAT_S, MAT_S_T, N_MATS, N_SCALARS, OVERFLOW, Batch, ChunkStreams, Model, Plan, new_batch,
                      part_width, scratch_width, state_width, work_width)
 
-__all__ = ["pass_spec", "PIECE", "draw_initial", "init_block", "init_chunked", "run_block", "run_chunked", "Batch", "ChunkStreams", "Model", "Plan",
+__all__ = ["pass_spec", "PIECE", "draw_initial", "init_block", "init_chunked", "init_chunked_serial", "run_block", "run_chunked", "run_chunked_serial", "Batch", "ChunkStreams", "Model", "Plan",
            "new_batch", "part_width", "scratch_width", "state_width", "work_width", "OVERFLOW", "N_MATS",
            "N_SCALARS", "MAT_A", "MAT_B", "MAT_C", "MAT_D0", "MAT_DO", "MAT_GAMMA", "MAT_Q", "MAT_Q_T", "MAT_QBAR",
            "MAT_QBAR_T", "MAT_R", "MAT_S", "MAT_S_T"]

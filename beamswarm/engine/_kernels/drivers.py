@@ -15,6 +15,8 @@ on the groups, and both drivers agree bitwise (tests).
 
 from __future__ import annotations
 
+import types
+
 import numpy as np
 from numba import prange
 
@@ -125,8 +127,16 @@ def run_block(spec, model, plan, batch, i0, i1, z, dW0, own, common):
         terminal(model, plan, batch)
 
 
-@kernel(parallel=True)
-def init_chunked(model, plan, init_mean, init_F, streams, bufs, zi0, batch):
+def _named(f, name):
+    """``f`` under another name (numba keys its cache and symbols by name: a serial and a
+    parallel kernel of one source must not share them)."""
+    g = types.FunctionType(f.__code__, f.__globals__, name, f.__defaults__, f.__closure__)
+    g.__qualname__ = name
+    g.__doc__ = f.__doc__
+    return g
+
+
+def _init_chunked(model, plan, init_mean, init_F, streams, bufs, zi0, batch):
     """Initial states of one replicate: chunk ``c`` draws its agents' normals (``rank`` each)
     from ``streams.states[c]`` into its group's row of ``bufs``; agent 0's, the first of
     chunk 0, go to ``zi0``."""
@@ -158,7 +168,6 @@ def init_chunked(model, plan, init_mean, init_F, streams, bufs, zi0, batch):
     init_replicate(model, coupling, init_mean, init_F, zi0, batch.st, part)
 
 
-@kernel(parallel=True)
 def _chunk_passes(spec, model, plan, batch, streams, step, update, save):
     """Every chunk's pass, the groups in parallel; with ``update``, piece by piece, each piece's
     :data:`PIECE` agents drawn just before it is stepped (agent 0, the first of chunk 0, is not a
@@ -191,6 +200,14 @@ def _chunk_passes(spec, model, plan, batch, streams, step, update, save):
                           a1 - lo - first)
 
 
+init_chunked = kernel(_named(_init_chunked, "init_chunked"), parallel=True)
+init_chunked_serial = kernel(_named(_init_chunked, "init_chunked_serial"))
+#: the chunk passes with the groups in parallel (numba ``prange``), and one group after the
+#: other in the calling thread (``prange`` is ``range`` in a serial kernel): the same code
+_chunk_passes_parallel = kernel(_named(_chunk_passes, "_chunk_passes_parallel"), parallel=True)
+_chunk_passes_serial = kernel(_named(_chunk_passes, "_chunk_passes_serial"))
+
+
 @kernel
 def run_chunked(spec, model, plan, batch, i0, i1, streams):
     """Steps ``i0 .. i1-1`` of one replicate (and its terminal step if ``i1 == plan.n_steps``),
@@ -200,11 +217,30 @@ def run_chunked(spec, model, plan, batch, i0, i1, streams):
         if model.q0 > 0:
             fill_normals(streams.common, streams.dW0[0, 0])
         begin_step(model, plan, batch, step, streams.dW0, 0, 0, 1)
-        _chunk_passes(spec, model, plan, batch, streams, step, True, plan.save_slot[step] >= 0)
+        _chunk_passes_parallel(spec, model, plan, batch, streams, step, True, plan.save_slot[step] >= 0)
         end_step(model, plan, batch, step, streams.z0, streams.dW0, 0, 0, 1)
         if status[0] >= 0:
             return
     if i1 == plan.n_steps:
         theta_shared(model, batch, 0, 1)
-        _chunk_passes(spec, model, plan, batch, streams, 0, False, True)
+        _chunk_passes_parallel(spec, model, plan, batch, streams, 0, False, True)
+        terminal(model, plan, batch)
+
+
+@kernel
+def run_chunked_serial(spec, model, plan, batch, i0, i1, streams):
+    """:func:`run_chunked` with the chunks one after the other in the calling thread, for
+    replicates run side by side (one per thread): no barrier between threads, the same numbers."""
+    status = batch.status
+    for step in range(i0, i1):
+        if model.q0 > 0:
+            fill_normals(streams.common, streams.dW0[0, 0])
+        begin_step(model, plan, batch, step, streams.dW0, 0, 0, 1)
+        _chunk_passes_serial(spec, model, plan, batch, streams, step, True, plan.save_slot[step] >= 0)
+        end_step(model, plan, batch, step, streams.z0, streams.dW0, 0, 0, 1)
+        if status[0] >= 0:
+            return
+    if i1 == plan.n_steps:
+        theta_shared(model, batch, 0, 1)
+        _chunk_passes_serial(spec, model, plan, batch, streams, 0, False, True)
         terminal(model, plan, batch)
