@@ -361,7 +361,7 @@ def make_checks(model, res, ref: ExactReference, *, alpha=DEFAULT_ALPHA, tau=Non
 
 
 def compare(model, policy=None, *, n_agents, replicates, steps=None, rng=None, deviator=None, coupling=False,
-            threads=1, alpha=DEFAULT_ALPHA, save_every=None, progress=False, tau=None, snr_db=None, network=None,
+            threads=None, alpha=DEFAULT_ALPHA, save_every=None, progress=False, tau=None, snr_db=None, network=None,
             exploitability=True, sampler=SAMPLER) -> Comparison:
     """Run the Monte Carlo engine and set it beside the exact finite-N theory.
 
@@ -383,8 +383,9 @@ def compare(model, policy=None, *, n_agents, replicates, steps=None, rng=None, d
     coupling : bool
         Also run each agent's mean field twin (chaos and the pathwise gap, checked against
         the exact gap).
-    threads : int
-        Engine threads (the numbers do not depend on it).
+    threads : int, optional
+        Engine threads (default :data:`beamswarm.defaults.THREADS`: every CPU; the numbers do not
+        depend on it).
     alpha : float
         Family-wise level of the joint test (Holm over the checks).
     save_every : int, optional

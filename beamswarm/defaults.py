@@ -37,6 +37,9 @@ SOLVER_METHODS = ("decoupling", "fixed-point", "newton", "direct")
 #: Population sizes and Euler steps of ``beamswarm bench`` (:func:`beamswarm.engine.bench.run_bench`).
 BENCH_AGENTS = (100_000, 1_000_000)
 BENCH_STEPS = 200
+#: Engine threads when none are given, in the library and the CLI alike: None, every CPU of
+#: the process (``os.cpu_count()``); a sweep on an executor or a cluster runs 1 per unit.
+THREADS = None
 #: The Monte Carlo engine's normal sampler (:mod:`beamswarm.engine._normal`): ``"lanes"``, vectorised
 #: SFC64 lanes; ``"sfc64"`` is the original scalar sampler. Sweeps record it in every batch, so a
 #: folder written with the other sampler is refused rather than mixed.

@@ -253,3 +253,14 @@ def test_a_time_varying_sweep_keeps_its_control_variate(root):
     z = (t["gap_mean"] - t["gap_exact"]) / t["gap_stderr"]
     assert abs(z) <= z_quantile(1 - ALPHA / 2), f"seed 5: maneuver gap z = {z:.2f}"
     assert t["gap_stderr"] < t["gap_naive_stderr"] / 10
+
+
+def test_default_threads_give_the_table_of_one_thread():
+    """A sweep uses every CPU by default (beamswarm.defaults.THREADS): its table equals the one of
+    threads=1 exactly, with a point on the chunked driver (two chunks) beside whole replicates."""
+    from beamswarm.engine import CHUNK
+
+    model = scenario_model("paper")
+    kw = dict(n_agents=[3, CHUNK + 3], replicates=4, steps=3, seed=5)
+    default, one = sweep(model, **kw).table, sweep(model, threads=1, **kw).table
+    pd.testing.assert_frame_equal(default, one, check_exact=True)

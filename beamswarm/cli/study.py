@@ -18,7 +18,9 @@ def register(sub):
     p.add_argument("study")
     p.add_argument("--out", type=out_folder, required=True,
                    help="output folder (study.csv, study.json, points/, figures)")
-    p.add_argument("--threads", type=positive_int, default=1, help="engine threads per unit (default 1)")
+    p.add_argument("--threads", type=positive_int, default=None,
+                   help="engine threads per unit (default: all CPUs, the units one after the other; 1 per unit on a "
+                        "cluster, units side by side); results do not depend on it")
     p.add_argument("--no-plot", action="store_true", help="do not write the figures")
     add_cluster_arguments(p)
     p.set_defaults(func=run_study_cmd)

@@ -27,7 +27,9 @@ def register(sub):
     p.add_argument("--batch-size", type=positive_int, default=None,
                    help="replicates per unit of work (default: all of them if their mean paths fit 2**22 values, "
                         "R (steps+1)(2n+3), else the fewest equal batches that fit; part of the settings)")
-    p.add_argument("--threads", type=positive_int, default=1, help="engine threads per unit (default 1)")
+    p.add_argument("--threads", type=positive_int, default=None,
+                   help="engine threads per unit (default: all CPUs, the units one after the other; 1 per unit on a "
+                        "cluster, units side by side); results do not depend on it")
     p.add_argument("--out", type=out_folder, required=True, help="output folder (sweep.csv, sweep.json, points/)")
     p.add_argument("--plot", action="store_true", help="also write the figures into OUT")
     add_cluster_arguments(p)
@@ -71,7 +73,7 @@ def cluster_client(args):
     from ..sweep.cluster import connect
 
     return connect(workers=args.workers, scheduler=args.scheduler, scheduler_file=args.scheduler_file,
-                   threads=args.threads, timeout=args.connect_timeout)
+                   threads=args.threads or 1, timeout=args.connect_timeout)
 
 
 def run_sweep_cmd(args) -> int:

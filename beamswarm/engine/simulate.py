@@ -50,6 +50,7 @@ degree)`` per step, the same reproducibility). The normals come from the ``nogil
 from __future__ import annotations
 
 import numbers
+import os
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -58,7 +59,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import budget
-from ..defaults import SAMPLER, SIMULATION_STEPS
+from ..defaults import SAMPLER, SIMULATION_STEPS, THREADS
 from ..errors import SimulationError
 from ..policy import resolve_policy
 from . import _warm
@@ -137,7 +138,12 @@ def _undefined(values):
     return None if values is None else np.full_like(values, np.nan)
 
 
-def check_size(model, *, n_agents, replicates, steps, coupling=False, threads=1, save_every=None,
+def resolve_threads(threads):
+    """``threads``, or every CPU of the process when it is None (:data:`beamswarm.defaults.THREADS`)."""
+    return (os.cpu_count() or 1) if threads is None else threads
+
+
+def check_size(model, *, n_agents, replicates, steps, coupling=False, threads=THREADS, save_every=None,
                injected=False) -> None:
     """Refuse a run whose arrays would not fit in memory (:class:`~beamswarm.errors.SizeError`).
 
@@ -153,14 +159,14 @@ def check_size(model, *, n_agents, replicates, steps, coupling=False, threads=1,
     every = max(1, steps // 50) if save_every is None else save_every
     saves = steps // every + 2
     per_step = 8 * (2 * m * (2 * n + 1) + 2 * no * no + 2 * no * no)
-    agents_batch = 8 * no * (2 if coupling else 1) * max(1, threads) * max(1, min(replicates, -(-4096 // n_agents)))
+    agents_batch = 8 * no * (2 if coupling else 1) * max(1, resolve_threads(threads)) * max(1, min(replicates, -(-4096 // n_agents)))
     per_replicate = 8 * (16 + 3 * n) + min(8 * saves * (2 * n + 3), 8 * 2 ** 22 // max(1, replicates))
     budget.check("the Monte Carlo run", {"steps": steps * per_step, "n_agents": n_agents * agents_batch,
                                           "replicates": replicates * per_replicate},
                  {"steps": steps, "n_agents": n_agents, "replicates": replicates})
 
 
-def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threads=1, deviator=None,
+def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threads=THREADS, deviator=None,
              coupling=False, save_every=None, noise=None, replicate_offset=0, progress=False,
              return_final_states=False, network=None, sampler=SAMPLER, state_steps=None) -> SimulationResult:
     """Monte Carlo of ``n_agents`` agents playing ``policy``, ``replicates`` independent times.
@@ -181,8 +187,9 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
         Euler steps ``n_steps`` on ``[0, T]`` (default :data:`DEFAULT_STEPS`).
     rng : None, int or numpy.random.Generator
         Seed (SPEC 7); the integer seed used is recorded in the result.
-    threads : int
-        Worker threads; results are bitwise identical for any thread count.
+    threads : int, optional
+        Worker threads (default :data:`beamswarm.defaults.THREADS`: every CPU); results are
+        bitwise identical for any thread count.
     deviator : AffinePolicy or str, optional
         A different feedback for agent 0 (the others keep ``policy``).
     coupling : bool
@@ -235,7 +242,7 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
     N = _count("n_agents", n_agents, 2)
     R = _count("replicates", replicates, 1)
     n_steps = DEFAULT_STEPS if steps is None else _count("steps", steps, 1)
-    threads = _count("threads", threads, 1)
+    threads = _count("threads", resolve_threads(threads), 1)
     offset = _count("replicate_offset", replicate_offset, 0)
     every = max(1, n_steps // 50) if save_every is None else _count("save_every", save_every, 1)
     policy = resolve_policy(model, policy, "policy", n_agents=N)

@@ -98,7 +98,7 @@ def check_link_size(model, *, n_agents, replicates, steps, time_points) -> None:
                  {"n_agents": N, "replicates": R, "steps": K})
 
 
-def monte_carlo_states(model, policy, *, n_agents, replicates, steps, save_steps, rng=None, threads=1):
+def monte_carlo_states(model, policy, *, n_agents, replicates, steps, save_steps, rng=None, threads=None):
     """Every agent's state at the save steps, from one engine run (``state_steps``).
 
     Parameters
@@ -499,7 +499,7 @@ class LinkReport:
 
 
 def link_report(model, policy=None, *, n_agents, replicates, steps, tau, snr_db, time_points=None, rng=None,
-                threads=1, alpha=DEFAULT_ALPHA) -> LinkReport:
+                threads=None, alpha=DEFAULT_ALPHA) -> LinkReport:
     """Link metrics of ``policy`` on ``model``: N-agent Monte Carlo beside the exact Gaussian values.
 
     Parameters

@@ -249,7 +249,7 @@ def _outage_values(model, run, tau):
     return outage_fraction(model, run.final_states, tau=tau)
 
 
-def link_study(model, policies=POLICIES, *, n_agents, replicates, steps, seed, tau, threads=1,
+def link_study(model, policies=POLICIES, *, n_agents, replicates, steps, seed, tau, threads=None,
                exploitability=True) -> LinkStudy:
     """Monte Carlo and exact values of every policy on one model, all runs with the same seed.
 

@@ -257,7 +257,7 @@ def check_plan_size(model, plan: "SweepPlan") -> None:
         {"replicates": plan.replicates, "batch_size": plan.batch_size})
 
 
-def run_batch(model, policy, plan: SweepPlan, N: int, b: int, *, threads: int = 1) -> dict:
+def run_batch(model, policy, plan: SweepPlan, N: int, b: int, *, threads: int | None = None) -> dict:
     """Simulate one unit ``(N, b)`` with synchronous coupling; the per-replicate numbers it keeps.
 
     On an interaction network (no mean field twins there) the unit runs without coupling and keeps
@@ -344,7 +344,7 @@ class UnitDelay:
         time.sleep(self.seconds * u)
 
 
-def compute_unit(model, policy, plan: SweepPlan, N: int, b: int, threads: int = 1, delay=None) -> dict:
+def compute_unit(model, policy, plan: SweepPlan, N: int, b: int, threads: int | None = None, delay=None) -> dict:
     """One unit of work, wherever it runs: :func:`run_batch` and its wall time, arrays only.
 
     Module-level and free of state so that a process pool or a dask worker can run it; the

@@ -31,7 +31,7 @@ from .core import (ExactColumns, SweepError, SweepPlan, assemble, check_plan_siz
 
 
 def run_units(model, policy, plan: SweepPlan, units, *, executor=None, client=None, retries: int = 0,
-              threads: int = 1, _delay=None):
+              threads: int | None = None, _delay=None):
     """Run ``units`` (pairs ``(N, b)`` of ``plan``) and yield ``(N, b, arrays)`` as each finishes.
 
     Parameters
@@ -49,8 +49,9 @@ def run_units(model, policy, plan: SweepPlan, units, *, executor=None, client=No
     retries : int
         Further attempts of a failed unit on an executor or a cluster (client: the scheduler's
         ``retries``); in this process a failure is final.
-    threads : int
-        Engine threads per unit (numbers do not depend on it).
+    threads : int, optional
+        Engine threads per unit (numbers do not depend on it); default every CPU for the units run
+        here one after the other, 1 per unit on an executor or a cluster (units side by side).
 
     Yields
     ------
@@ -63,6 +64,8 @@ def run_units(model, policy, plan: SweepPlan, units, *, executor=None, client=No
         raise SweepError(f"retries: expected a non-negative integer, got {retries}")
     if executor is not None and client is not None:
         raise SweepError("give an executor or a dask client, not both")
+    if threads is None and (executor is not None or client is not None):
+        threads = 1
     # elsewhere, the policy travels by name and is solved once per worker process
     if client is not None:
         yield from _on_client(client, model, plan.policy, plan, units, retries, threads, _delay)
@@ -154,7 +157,7 @@ def _work(plan, N, b) -> int:
     return N * plan.batch_replicates(b) * plan.steps
 
 
-def sweep(model, policy=None, *, n_agents, replicates, steps=None, seed=0, batch_size=None, threads=1,
+def sweep(model, policy=None, *, n_agents, replicates, steps=None, seed=0, batch_size=None, threads=None,
           progress=None, executor=None, client=None, retries=0, network=None, _delay=None):
     """Run an N-sweep and return its :class:`~beamswarm.sweep.SweepResult` (nothing is written; see
     :func:`beamswarm.sweep.run_sweep`).

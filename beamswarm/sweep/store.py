@@ -385,7 +385,7 @@ def _batch_meta(plan: SweepPlan, fingerprint: str, N: int, b: int, network=None)
             "replicates": plan.batch_replicates(b), "steps": plan.steps, "sampler": SAMPLER, "network": network}
 
 
-def run_sweep(model, *, n_agents, replicates, out, policy=None, steps=None, seed=0, batch_size=None, threads=1,
+def run_sweep(model, *, n_agents, replicates, out, policy=None, steps=None, seed=0, batch_size=None, threads=None,
               scenario_text=None, scenario_path=None, progress=None, executor=None, client=None, retries=0,
               network=None, _after_batch=None, _delay=None):
     """Run (or resume) an N-sweep into the folder ``out``; returns its :class:`SweepResult`.

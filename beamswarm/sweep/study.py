@@ -284,7 +284,7 @@ def _point_rows(index, values, study, sweep, poa, level=0.95):
     return rows
 
 
-def run_study(study, out, *, executor=None, client=None, retries=0, threads=1, progress=None, _after_point=None):
+def run_study(study, out, *, executor=None, client=None, retries=0, threads=None, progress=None, _after_point=None):
     """Run (or resume) a parameter study into the folder ``out``; returns its :class:`StudyResult`.
 
     ``study`` is a :class:`Study` or a study file's path. Points run one after the other, each
