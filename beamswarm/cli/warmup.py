@@ -22,7 +22,7 @@ def register(sub):
 
 
 def run(args):
-    from ..engine._warm import warmup
+    from ..engine.warmup import warmup
     from ._common import load
 
     models = [load(path).model for path in args.scenarios] or None

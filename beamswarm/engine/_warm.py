@@ -1,5 +1,5 @@
 """The engine's first-call compile: say it before it happens, time it apart from the run, and
-compile ahead (:func:`warmup`).
+compile ahead (:func:`beamswarm.engine.warmup.warmup`).
 
 numba compiles a kernel on its first call in a process unless its on-disk cache holds machine
 code for the same sources (:mod:`beamswarm.engine._jit`). What a run compiles depends only on
@@ -120,35 +120,3 @@ def tiny_network():
     from ..network import NetworkSpec
 
     return NetworkSpec(kind="ring", degree=2)
-
-
-def warmup(models=None, *, networks=True, threads=2, out=None) -> dict:
-    """Compile the engine ahead (for CI images and clusters): both drivers for each model, on
-    the complete graph and (``networks``, models with constant coefficients) on a ring, into
-    numba's on-disk cache.
-
-    ``models`` defaults to the paper scenario and its shared line-of-sight variant
-    (:func:`beamswarm.engine.bench.paper_models`). Returns ``{kind: seconds}``.
-    """
-    from ..model.timevar import is_time_varying
-    from ..policy import build_policy
-    from .simulate import simulate
-
-    if models is None:
-        from .bench import paper_models
-
-        models = list(paper_models().values())
-    times = {}
-    for model in models:
-        policy = build_policy(model, "mfg")
-        for chunked, t in ((False, threads), (True, threads), (True, 1)):
-            graphs = networks and not is_time_varying(model)  # networks take constant coefficients
-            for net in ((None, tiny_network()) if graphs else (None,)):
-                res = simulate(model, policy, rng=0, threads=t, network=net,
-                               **tiny_sizes(chunked, net is not None))
-                for kind, seconds in res.compile_times.items():
-                    if kind not in times:
-                        times[kind] = seconds
-                        if out is not None:
-                            print(f"{model.name}: {kind} {seconds:.1f} s", file=out, flush=True)
-    return times
