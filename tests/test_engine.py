@@ -25,7 +25,7 @@ from beamswarm.errors import BeamswarmError, ModelError, SimulationError
 from beamswarm.meanfield._continuous import dense
 from beamswarm.model import LQModel, load_scenario
 from beamswarm.policy import AffinePolicy, build_policy
-from conftest import ROOT, SCENARIOS, paper_model
+from conftest import SCENARIOS, paper_model
 
 ROOT = Path(__file__).resolve().parents[1]
 SEED = 20240611
@@ -753,7 +753,7 @@ def test_chunked_replicates_side_by_side_match_one_thread_bitwise():
     of the chunk-parallel driver (one replicate on two threads), bit for bit."""
     model = paper_model()
     policy = build_policy(model, "mfg")
-    kw = dict(n_agents=CHUNK + 5, steps=3, rng=11, coupling=True)
+    kw = {"n_agents": CHUNK + 5, "steps": 3, "rng": 11, "coupling": True}
     one = simulate(model, policy, replicates=2, threads=1, **kw)
     two = simulate(model, policy, replicates=2, threads=2, **kw)
     assert "complete-chunked-serial-4" in one.compile_times and "complete-chunked-serial-4" in two.compile_times

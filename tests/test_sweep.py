@@ -261,6 +261,6 @@ def test_default_threads_give_the_table_of_one_thread():
     from beamswarm.engine import CHUNK
 
     model = scenario_model("paper")
-    kw = dict(n_agents=[3, CHUNK + 3], replicates=4, steps=3, seed=5)
+    kw = {"n_agents": [3, CHUNK + 3], "replicates": 4, "steps": 3, "seed": 5}
     default, one = sweep(model, **kw).table, sweep(model, threads=1, **kw).table
     pd.testing.assert_frame_equal(default, one, check_exact=True)

@@ -30,9 +30,16 @@ are combined in chunk order, whoever computed them. Two drivers share that arith
 * whole replicates per thread (batches stepped in lockstep by numba ``nogil`` kernels on a
   :class:`concurrent.futures.ThreadPoolExecutor`), when ``N <= CHUNK``, when there are at least
   ``4 * threads`` replicates, or with injected noise;
-* otherwise replicate after replicate, the whole step loop compiled
-  (:func:`beamswarm.engine._kernels.drivers.run_chunked`): each step's chunks, draws included, shared
-  out over numba's threads (``prange``; ``threads`` sets ``numba.set_num_threads`` for the call).
+* otherwise the whole step loop of a replicate compiled, with its chunks' draws fused into their
+  passes: one replicate per thread, its chunks in turn
+  (:func:`beamswarm.engine._kernels.drivers.run_chunked_serial`), when there are at least as many
+  replicates as threads (no barrier between threads: a descheduled thread delays only its own
+  replicate) or one thread; else replicate after replicate, each step's chunks shared out over
+  numba's threads (:func:`beamswarm.engine._kernels.drivers.run_chunked`, ``prange``; ``threads``
+  sets ``numba.set_num_threads`` for the call).
+
+A process's first run of each kind (driver, graph, pass case) is preceded by a throwaway run of a
+few agents of that kind, timed apart (``compile_times``, :mod:`beamswarm.engine._warm`).
 
 So ``threads=1`` and ``threads=2``, and one call or several with ``replicate_offset``, give
 bitwise identical per-replicate results.
@@ -49,6 +56,7 @@ degree)`` per step, the same reproducibility). The normals come from the ``nogil
 
 from __future__ import annotations
 
+import functools
 import numbers
 import os
 import sys
@@ -296,9 +304,9 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
             key = _warm.kind_key(plan, net is not None, chunked, chunked and (threads == 1 or side_by_side(size)))
             tiny = _warm.tiny_sizes(chunked, net is not None)
             tiny_net = None if net is None else _warm.tiny_network()
-            compile_times[key] = _warm.first_call(key, lambda: simulate(
-                model, policy, rng=0, threads=1 if "serial" in key else threads, deviator=deviator, coupling=coupling, network=tiny_net,
-                sampler=sampler, **tiny))
+            compile_times[key] = _warm.first_call(key, functools.partial(
+                simulate, model, policy, rng=0, threads=1 if "serial" in key else threads, deviator=deviator,
+                coupling=coupling, network=tiny_net, sampler=sampler, **tiny))
     t_start = time.perf_counter()
 
     def streams_of(lo, hi):
