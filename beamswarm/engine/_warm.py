@@ -28,8 +28,9 @@ from ._jit import source_stamp
 from ._rng import CHUNK
 
 #: Seconds the first compile of one kind takes when this machine has compiled none yet (the
-#: paper model's whole-replicate kind, cold cache: 12 s of CPU on an AMD EPYC, 2 cores).
-DEFAULT_ESTIMATE_S = 15.0
+#: paper model's whole-replicate kind, empty cache: 33 s, 29 s of CPU, on an AMD EPYC, 2 cores,
+#: load 2-2.8).
+DEFAULT_ESTIMATE_S = 30.0
 
 _done: dict[str, float] = {}
 #: True while a throwaway run is running (it compiles, it does not warm up itself)
