@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import functools
 import importlib
 import json
 import math
+import os
 import runpy
+import subprocess
 import sys
 from pathlib import Path
 
@@ -261,8 +264,62 @@ def test_kernel_cache_is_stamped_by_every_kernel_file(tmp_path):
         assert d._cache._impl.locator.get_source_stamp() == _jit.source_stamp()
     for d in (kn.run_block, kn.run_chunked, kn.init_chunked):
         assert isinstance(d._cache, _jit.KernelCache)
+    # each case of a generated pass has a name of its own: numba's symbols are qualified name and a
+    # per-process counter, so cases compiled by two processes must not share a name (the cache
+    # would hand one case the other's code)
+    from beamswarm.engine._kernels import graph as kg
+    passes = [bulk.pass_generic, *bulk._FIXED.values(), kg.graph_pass_generic, *kg._FIXED.values()]
+    assert len({d.py_func.__qualname__ for d in passes}) == len(passes)
     with pytest.raises(RuntimeError, match="KERNEL_FILES"):
         _jit.kernel(lambda: None)
+
+
+@pytest.mark.slow
+def test_a_run_compiles_only_its_own_bulk_pass(tmp_path):
+    """The drivers pick the pass from the type of ``spec`` (bulk.pass_spec): a run of the paper
+    model (no = 2, qo = 2) on an empty numba cache compiles that pass and none of the others
+    (slow: a cold compile of the engine)."""
+    code = ("import json; from beamswarm.engine import simulate; from beamswarm.engine._kernels import bulk\n"
+            "from beamswarm.policy import build_policy; from conftest import paper_model\n"
+            "m = paper_model(); simulate(m, build_policy(m, 'mfg'), n_agents=5, replicates=2, steps=3, rng=1)\n"
+            "print(json.dumps({f'{k[0]},{k[1]}': len(d.signatures) for k, d in bulk._FIXED.items()}"
+            " | {'generic': len(bulk.pass_generic.signatures)}))")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                          cwd=Path(__file__).parent, env=env)
+    compiled = {k: v for k, v in json.loads(done.stdout.splitlines()[-1]).items() if v}
+    assert compiled == {"2,2": 1}, compiled
+    # it said so first, on stderr, in one line
+    assert done.stderr.splitlines()[0].startswith("compiling the engine for this machine, once: about "), done.stderr
+
+
+def test_first_call_is_timed_apart_and_warmup_compiles_ahead(tmp_path):
+    """A run reports its kind's first-call seconds in compile_times (0 once the process ran that
+    kind), apart from wall_time; `beamswarm warmup` records every kind it compiled beside the
+    kernel cache, so that a later first run of those kinds prints no compile notice."""
+    from beamswarm.engine import _warm
+
+    model = paper_model()
+    policy = build_policy(model, "mfg")
+    first = simulate(model, policy, n_agents=3, replicates=2, steps=4, rng=1)
+    (kind,) = first.compile_times
+    assert kind == f"complete-block-{kn.pass_spec(2, 2).ndim}" and first.compile_time >= 0.0
+    again = simulate(model, policy, n_agents=3, replicates=2, steps=4, rng=1)
+    assert again.compile_times == {kind: 0.0}
+    assert np.array_equal(first.cost, again.cost)
+    done = subprocess.run([sys.executable, "-m", "beamswarm", "warmup", "--no-networks",
+                           str(ROOT / "scenarios" / "paper.toml")], capture_output=True, text=True, check=True)
+    lines = done.stdout.splitlines()
+    kinds = {kind, kind.replace("block", "chunked"), kind.replace("block", "chunked-serial")}
+    assert lines[-1].startswith("engine ready: 3 kind(s)"), done.stdout
+    assert {line.split()[1] for line in lines[:-1]} == kinds
+    assert kinds <= set(json.loads(_warm._marker().read_text()))
+    done = subprocess.run([sys.executable, "-m", "beamswarm", "simulate", str(ROOT / "scenarios" / "paper.toml"), "--agents",
+                           "3", "--replicates", "2", "--steps", "4", "--seed", "1", "--json"],
+                          capture_output=True, text=True, check=True)
+    assert "compiling the engine" not in done.stderr
+    out = json.loads(done.stdout)
+    assert out["compile_time_s"] >= 0.0 and out["wall_time_s"] >= 0.0
 
 
 def pass_case(g, no, qo, rows, coupling, n=3, p=2, steps=4):
@@ -300,10 +357,10 @@ def test_specialised_passes_match_the_generic_pass_bitwise():
             for update, save in ((True, False), (True, True), (False, True)):
                 generic, special, pieces = copy_batch(batch), copy_batch(batch), copy_batch(batch)
                 bulk.pass_generic(model, plan, generic, 2, 0, 1, 1, z, 0, 1, update, save, 0, rows - 1)
-                bulk.bulk_pass(model, plan, special, 2, 0, 1, 1, z, 0, 1, update, save, 0, rows - 1)
+                bulk.bulk_pass(bulk.pass_spec(no, qo), model, plan, special, 2, 0, 1, 1, z, 0, 1, update, save, 0, rows - 1)
                 # the chunk stepped in three pieces (the fused draws of run_chunked): the same sums
                 for k0, k1 in ((0, 5), (5, 6), (6, rows - 1)):
-                    bulk.bulk_pass(model, plan, pieces, 2, 0, 1, 1, z, 0, 1 + k0, update, save, k0, k1)
+                    bulk.bulk_pass(bulk.pass_spec(no, qo), model, plan, pieces, 2, 0, 1, 1, z, 0, 1 + k0, update, save, k0, k1)
                 case = f"no={no}, qo={qo}, coupling={coupling}, update={update}, save={save} (seed {SEED})"
                 for name in ("x", "y", "part"):
                     assert np.array_equal(getattr(generic, name), getattr(special, name)), f"{name}: {case}"
@@ -349,7 +406,7 @@ def test_overflow_flag_is_exact_at_the_threshold():
     flag = kn.part_width(no) - 1
     for value, flagged in ((kn.OVERFLOW, False), (np.nextafter(kn.OVERFLOW, np.inf), True), (np.nan, True),
                            (-0.9 * kn.OVERFLOW, False)):
-        for run in (bulk.pass_generic, bulk.bulk_pass):
+        for run in (bulk.pass_generic, functools.partial(bulk.bulk_pass, bulk.pass_spec(no, 0))):
             batch.x[...] = 1.0
             batch.x[0, 17, 1] = value
             run(model, plan, batch, 0, 0, 1, 1, z, 0, 0, True, False, 0, rows)
@@ -688,3 +745,20 @@ def test_a_model_without_outputs_runs_and_reports_no_tracking_metrics():
         np.testing.assert_array_equal(a.cost, b.cost, err_msg=f"seed {SEED}")
         assert b.theta_mean.shape == (b.save_times.size, 0)
         assert np.all(np.isnan(b.theta_sq_mean)) and np.all(np.isnan(b.power_mean))
+
+
+def test_chunked_replicates_side_by_side_match_one_thread_bitwise():
+    """Replicates of several chunks run one per thread (no barrier between threads) when there are
+    as many as threads, each chunk in turn: the numbers of one thread (serial chunked driver) and
+    of the chunk-parallel driver (one replicate on two threads), bit for bit."""
+    model = paper_model()
+    policy = build_policy(model, "mfg")
+    kw = {"n_agents": CHUNK + 5, "steps": 3, "rng": 11, "coupling": True}
+    one = simulate(model, policy, replicates=2, threads=1, **kw)
+    two = simulate(model, policy, replicates=2, threads=2, **kw)
+    assert "complete-chunked-serial-4" in one.compile_times and "complete-chunked-serial-4" in two.compile_times
+    for name in ("cost", "cost_agent0", "twin_cost", "mean_T", "power_T_replicates", "chaos_T_replicates"):
+        assert np.array_equal(getattr(one, name), getattr(two, name)), name
+    split = simulate(model, policy, replicates=1, threads=2, **kw)  # one replicate, chunks over two threads
+    assert "complete-chunked-4" in split.compile_times
+    assert np.array_equal(split.cost, one.cost[:1]) and np.array_equal(split.mean_T, one.mean_T[:1])

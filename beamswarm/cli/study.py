@@ -19,7 +19,9 @@ def register(sub):
                                  "tests/data/study_tiny.toml")
     p.add_argument("--out", type=out_folder, required=True,
                    help="output folder (study.csv, study.json, points/, figures)")
-    p.add_argument("--threads", type=positive_int, default=1, help="engine threads per unit (default 1)")
+    p.add_argument("--threads", type=positive_int, default=None,
+                   help="engine threads per unit (default: all CPUs, the units one after the other; 1 per unit on a "
+                        "cluster, units side by side); results do not depend on it")
     p.add_argument("--figures", action="store_true", help="also write the figures into OUT (as sweep --figures)")
     add_cluster_arguments(p)
     p.set_defaults(func=run_study_cmd)

@@ -29,7 +29,9 @@ def register(sub):
                    help=f"replicates per unit of work (default: all of them if their mean paths fit "
                         f"{PATH_VALUES} values, R (steps+1)(2n+3), else the fewest equal batches that fit; part of "
                         f"the settings)")
-    p.add_argument("--threads", type=positive_int, default=1, help="engine threads per unit (default 1)")
+    p.add_argument("--threads", type=positive_int, default=None,
+                   help="engine threads per unit (default: all CPUs, the units one after the other; 1 per unit on a "
+                        "cluster, units side by side); results do not depend on it")
     p.add_argument("--out", type=out_folder, required=True, help="output folder (sweep.csv, sweep.json, points/)")
     add_sampler_option(p)
     p.add_argument("--figures", action="store_true", help="also write the figures into OUT (as beamswarm plot OUT)")
@@ -74,7 +76,7 @@ def cluster_client(args):
     from ..sweeps.cluster import connect
 
     return connect(workers=args.workers, scheduler=args.scheduler, scheduler_file=args.scheduler_file,
-                   threads=args.threads, timeout=args.connect_timeout)
+                   threads=args.threads or 1, timeout=args.connect_timeout)
 
 
 def run_sweep_cmd(args) -> int:

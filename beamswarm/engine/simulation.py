@@ -30,9 +30,16 @@ are combined in chunk order, whoever computed them. Two drivers share that arith
 * whole replicates per thread (batches stepped in lockstep by numba ``nogil`` kernels on a
   :class:`concurrent.futures.ThreadPoolExecutor`), when ``N <= CHUNK``, when there are at least
   ``4 * threads`` replicates, or with injected noise;
-* otherwise replicate after replicate, the whole step loop compiled
-  (:func:`beamswarm.engine._kernels.drivers.run_chunked`): each step's chunks, draws included, shared
-  out over numba's threads (``prange``; ``threads`` sets ``numba.set_num_threads`` for the call).
+* otherwise the whole step loop of a replicate compiled, with its chunks' draws fused into their
+  passes: one replicate per thread, its chunks in turn
+  (:func:`beamswarm.engine._kernels.drivers.run_chunked_serial`), when there are at least as many
+  replicates as threads (no barrier between threads: a descheduled thread delays only its own
+  replicate) or one thread; else replicate after replicate, each step's chunks shared out over
+  numba's threads (:func:`beamswarm.engine._kernels.drivers.run_chunked`, ``prange``; ``threads``
+  sets ``numba.set_num_threads`` for the call).
+
+A process's first run of each kind (driver, graph, pass case) is preceded by a throwaway run of a
+few agents of that kind, timed apart (``compile_times``, :mod:`beamswarm.engine._warm`).
 
 So ``threads=1`` and ``threads=2``, and one call or several with ``replicate_offset``, give
 bitwise identical per-replicate results.
@@ -49,7 +56,9 @@ degree)`` per step, the same reproducibility). The normals come from the ``nogil
 
 from __future__ import annotations
 
+import functools
 import numbers
+import os
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -58,9 +67,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import budget
-from ..defaults import SAMPLER, SIMULATION_STEPS, default_save_every
+from ..defaults import SAMPLER, SIMULATION_STEPS, THREADS, default_save_every
 from ..errors import SimulationError
 from ..policy import resolve_policy
+from . import _warm
 from ._plan import _Plan
 from ..seeding import resolve_seed
 from ._rng import check_sampler
@@ -137,7 +147,12 @@ def _undefined(values):
     return None if values is None else np.full_like(values, np.nan)
 
 
-def check_size(model, *, n_agents, replicates, steps, coupling=False, threads=1, save_every=None,
+def resolve_threads(threads):
+    """``threads``, or every CPU of the process when it is None (:data:`beamswarm.defaults.THREADS`)."""
+    return (os.cpu_count() or 1) if threads is None else threads
+
+
+def check_size(model, *, n_agents, replicates, steps, coupling=False, threads=THREADS, save_every=None,
                injected=False) -> None:
     """Refuse a run whose arrays would not fit in memory (:class:`~beamswarm.errors.SizeError`).
 
@@ -153,14 +168,15 @@ def check_size(model, *, n_agents, replicates, steps, coupling=False, threads=1,
     every = default_save_every(steps) if save_every is None else save_every
     saves = steps // every + 2
     per_step = 8 * (2 * m * (2 * n + 1) + 2 * no * no + 2 * no * no)
-    agents_batch = 8 * no * (2 if coupling else 1) * max(1, threads) * max(1, min(replicates, -(-4096 // n_agents)))
+    agents_batch = (8 * no * (2 if coupling else 1) * max(1, resolve_threads(threads))
+                    * max(1, min(replicates, -(-4096 // n_agents))))
     per_replicate = 8 * (16 + 3 * n) + min(8 * saves * (2 * n + 3), 8 * budget.PATH_VALUES // max(1, replicates))
     budget.check("the Monte Carlo run", {"steps": steps * per_step, "n_agents": n_agents * agents_batch,
                                           "replicates": replicates * per_replicate},
                  {"steps": steps, "n_agents": n_agents, "replicates": replicates})
 
 
-def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threads=1, deviator=None,
+def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threads=THREADS, deviator=None,
              coupling=False, save_every=None, noise=None, replicate_offset=0, progress=False,
              return_final_states=False, network=None, sampler=SAMPLER, state_steps=None) -> SimulationResult:
     """Monte Carlo of ``n_agents`` agents playing ``policy``, ``replicates`` independent times.
@@ -181,8 +197,9 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
         Euler steps ``n_steps`` on ``[0, T]`` (default :data:`DEFAULT_STEPS`).
     rng : None, int, numpy.random.SeedSequence or numpy.random.Generator
         Seed (:func:`beamswarm.seeding.resolve_seed`); the integer seed used is recorded in the result.
-    threads : int
-        Worker threads; results are bitwise identical for any thread count.
+    threads : int, optional
+        Worker threads (default :data:`beamswarm.defaults.THREADS`: every CPU); results are
+        bitwise identical for any thread count.
     deviator : AffinePolicy or str, optional
         A different feedback for agent 0 (the others keep ``policy``).
     coupling : bool
@@ -235,7 +252,7 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
     N = _count("n_agents", n_agents, 2)
     R = _count("replicates", replicates, 1)
     n_steps = DEFAULT_STEPS if steps is None else _count("steps", steps, 1)
-    threads = _count("threads", threads, 1)
+    threads = _count("threads", resolve_threads(threads), 1)
     offset = _count("replicate_offset", replicate_offset, 0)
     every = default_save_every(n_steps) if save_every is None else _count("save_every", save_every, 1)
     policy = resolve_policy(model, policy, "policy", n_agents=N)
@@ -275,6 +292,23 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
         runner = GraphRunner(plan, net)
         new_store = lambda count: runner.store(count, return_final_states)  # noqa: E731
         run_replicates, run_chunked = runner.run_replicates, runner.run_chunked
+    S = plan.n_saves
+    keep_paths = R * S * plan.grid_width <= _PATH_LIMIT
+    block = R if keep_paths else max(1, _PATH_LIMIT // (S * plan.grid_width))
+    def side_by_side(count):
+        """Whether ``count`` chunked replicates run one per thread (else each split over the threads)."""
+        return net is None and threads > 1 and count >= threads
+
+    compile_times = {}
+    if not _warm.inside:  # the first call of each kind of run, timed apart (compile or cache load)
+        for size in sorted({min(R, block), R % block or block}):
+            chunked = not (plan.nchunks == 1 or size >= 4 * threads or injected)
+            key = _warm.kind_key(plan, net is not None, chunked, chunked and (threads == 1 or side_by_side(size)))
+            tiny = _warm.tiny_sizes(chunked, net is not None)
+            tiny_net = None if net is None else _warm.tiny_network()
+            compile_times[key] = _warm.first_call(key, functools.partial(
+                simulate, model, policy, rng=0, threads=1 if "serial" in key else threads, deviator=deviator,
+                coupling=coupling, network=tiny_net, sampler=sampler, **tiny))
     t_start = time.perf_counter()
 
     def streams_of(lo, hi):
@@ -283,9 +317,6 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
             return [_InjectedStreams(plan, noise, r) for r in range(lo, hi)]
         return _RandomStreams.block(plan, seed, offset + lo, hi - lo)
 
-    S = plan.n_saves
-    keep_paths = R * S * plan.grid_width <= _PATH_LIMIT
-    block = R if keep_paths else max(1, _PATH_LIMIT // (S * plan.grid_width))
     bar = None
     if progress and sys.stderr.isatty():
         from tqdm import tqdm
@@ -301,6 +332,13 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
             store = new_store(s_hi - s_lo)
             if plan.nchunks == 1 or s_hi - s_lo >= 4 * threads or injected:
                 run_replicates(plan, streams_of, s_lo, s_hi, store, pool, threads, tick)
+            elif side_by_side(s_hi - s_lo):
+                # one replicate per thread, its chunks in turn: no barrier between threads (a
+                # descheduled thread delays only its own replicate)
+                jobs = [pool.submit(run_chunked, plan, streams_of(r, r + 1)[0], r - s_lo, store, 1, tick)
+                        for r in range(s_lo, s_hi)]
+                for job in jobs:
+                    job.result()
             else:
                 for r in range(s_lo, s_hi):
                     run_chunked(plan, streams_of(r, r + 1)[0], r - s_lo, store, threads, tick)
@@ -385,6 +423,7 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
         normals=0 if injected else plan.normals(R),
         wall_time=wall,
         agent_steps_per_s=N * R * n_steps / wall if wall > 0 else float("inf"),
+        compile_times=compile_times,
         sampler=None if injected else sampler,
         theta_sq_T_replicates=theta_sq_T,
         power_T_replicates=power_T,

@@ -250,7 +250,7 @@ def _outage_values(model, run, tau):
     return outage_fraction(model, run.final_states, tau=tau)
 
 
-def link_study(model, policies=POLICIES, *, n_agents, replicates, steps, rng, tau, threads=1,
+def link_study(model, policies=POLICIES, *, n_agents, replicates, steps, rng, tau, threads=None,
                exploitability="continuous") -> LinkStudy:
     """Monte Carlo and exact values of every policy on one model, all runs with the same seed.
 

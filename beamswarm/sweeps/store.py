@@ -390,7 +390,7 @@ def _batch_meta(plan: SweepPlan, fingerprint: str, N: int, b: int, network=None)
             "replicates": plan.batch_replicates(b), "steps": plan.steps, "sampler": plan.sampler, "network": network}
 
 
-def run_sweep(model, policy=None, *, n_agents, replicates, out, steps=None, rng=0, batch_size=None, threads=1,
+def run_sweep(model, policy=None, *, n_agents, replicates, out, steps=None, rng=0, batch_size=None, threads=None,
               scenario_text=None, scenario_path=None, progress=None, executor=None, client=None, retries=0,
               network=None, sampler=SAMPLER, _after_batch=None, _delay=None):
     """Run (or resume) an N-sweep into the folder ``out``; returns its :class:`SweepResult`.
