@@ -174,19 +174,17 @@ def test_a_worker_killed_mid_run_loses_nothing(cluster, reference, tmp_path):
 
 
 def test_a_model_that_blows_up_is_one_line_after_its_retries(cluster, tmp_path):
-    """A closed loop that is unstable at this step (R = 1e-6, T = 3, 300 steps: |1 - K dt| ~ 9, the
-    Euler step overflows): each unit fails the same way on every attempt; the run ends after
-    1 + --retries attempts, exit 2, one line. (The exact theory of this stiff model takes most of
-    the test's time; its overflow warnings are silenced.)"""
+    """An open loop so unstable that the explicit step is (A = 1000, 300 steps: |1 + dt (A - B K)|
+    ~ 2.3): each unit fails the same way on every attempt; the run ends after 1 + --retries
+    attempts, exit 2, one line. (A non-stiff model: its exact theory takes a second.)"""
     bad = tmp_path / "blowup.toml"
-    bad.write_text(SCALAR.read_text().replace("R = 1.0\n", "R = 1.0e-6\n").replace("T = 1.0\n", "T = 3.0\n")
-                   .replace('name = "scalar"', 'name = "blowup"'))
+    bad.write_text(SCALAR.read_text().replace("A = 0.5\n", "A = 1000.0\n").replace('name = "scalar"', 'name = "blowup"'))
     t0 = time.monotonic()
     code, _, err = cli("sweep", str(bad), "--agents", "2,3", "--replicates", "4", "--steps", "300", "--out",
                        str(tmp_path / "o"), "--scheduler", cluster.address, "--retries", "1")
     lines = err.strip().splitlines()
     assert code == 2 and len(lines) == 1, err
-    assert "failed after 2 attempts: SimulationError: state overflowed" in lines[0], err
+    assert "failed after 2 attempts: SimulationError: " in lines[0] and "unstable at this step" in lines[0], err
     assert time.monotonic() - t0 < 120
 
 

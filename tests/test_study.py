@@ -28,20 +28,31 @@ values = [0.5, 1.0, 1.5]
 """
 
 
-@pytest.fixture()
-def study_file(tmp_path):
+def _write_study(folder):
     """Two fields, three values each (9 points), small sweeps; the scenario path is relative."""
-    (tmp_path / "sc").mkdir()
-    (tmp_path / "sc" / "paper.toml").write_text((ROOT / "scenarios" / "paper.toml").read_text())
-    path = tmp_path / "studies" / "s.toml"
+    (folder / "sc").mkdir()
+    (folder / "sc" / "paper.toml").write_text((ROOT / "scenarios" / "paper.toml").read_text())
+    path = folder / "studies" / "s.toml"
     path.parent.mkdir()
     path.write_text(STUDY.format(scenario="../sc/paper.toml"))
     return path
 
 
 @pytest.fixture()
-def whole(study_file, tmp_path):
-    return run_study(study_file, tmp_path / "whole")
+def study_file(tmp_path):
+    return _write_study(tmp_path)
+
+
+@pytest.fixture(scope="module")
+def whole_run(tmp_path_factory):
+    """The study run once, whole, for the module: (result, its folder)."""
+    folder = tmp_path_factory.mktemp("study")
+    return run_study(_write_study(folder), folder / "whole"), folder / "whole"
+
+
+@pytest.fixture()
+def whole(whole_run):
+    return whole_run[0]
 
 
 def test_study_table_and_plots(whole, tmp_path):
@@ -70,7 +81,7 @@ def test_study_table_and_plots(whole, tmp_path):
     assert len(joint.checks) == len(t) and joint.checks[0].component.startswith("p0 N=")
 
 
-def test_interrupted_study_resumes_to_the_identical_table(study_file, whole, tmp_path):
+def test_interrupted_study_resumes_to_the_identical_table(study_file, whole_run, tmp_path):
     class Stop(Exception):
         pass
 
@@ -83,7 +94,7 @@ def test_interrupted_study_resumes_to_the_identical_table(study_file, whole, tmp
         run_study(study_file, cut, _after_point=stop)
     assert sorted(pd.read_csv(cut / "study.csv")["point"].unique()) == [0, 1, 2, 3]
     run_study(study_file, cut)
-    assert (cut / "study.csv").read_bytes() == (tmp_path / "whole" / "study.csv").read_bytes()
+    assert (cut / "study.csv").read_bytes() == (whole_run[1] / "study.csv").read_bytes()
     # another grid into the same folder is refused
     study_file.write_text(study_file.read_text().replace("[0.5, 1.0, 1.5]", "[0.5, 1.0]"))
     with pytest.raises(SweepError, match="other settings"):

@@ -33,6 +33,7 @@ quadrature's absolute error, which is reported (no truncation of the range).
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass, field
 
@@ -147,24 +148,33 @@ def gaussian_quadratic_tail(mean, cov, threshold, *, epsabs=1e-12, limit=500) ->
     s = float(lam.max())
     lt, w = lam / s, 0.5 * xr / s          # u in units of 1/lambda_max; omega = (x - c0)/2
 
+    # the integrands are called some 10^5 times per probability on a handful of eigenvalues:
+    # plain floats and the math module (numpy's per-call overhead was 90% of a link report's time)
+    terms = tuple(zip(map(float, lt), map(float, d2)))
+    w = float(w)
+
     def phi_and_log_gamma(u):
-        lu = lt * u
-        q = 1.0 + lu * lu
-        phi = 0.5 * np.sum(np.arctan(lu) + d2 * lu / q)
-        log_gamma = 0.25 * np.sum(np.log1p(lu * lu)) + 0.5 * np.sum(d2 * lu * lu / q)
-        return phi, log_gamma
+        phi = log_q = quad = 0.0
+        for lk, dk in terms:
+            lu = lk * u
+            lu2 = lu * lu
+            q = 1.0 + lu2
+            phi += math.atan(lu) + dk * lu / q
+            log_q += math.log1p(lu2)
+            quad += dk * lu2 / q
+        return 0.5 * phi, 0.25 * log_q + 0.5 * quad
 
     def head(u):
         phi, lg = phi_and_log_gamma(u)
-        return np.sin(phi - w * u) * np.exp(-lg) / u
+        return math.sin(phi - w * u) * math.exp(-lg) / u
 
     def tail_sin(u):     # multiplies cos(w u)
         phi, lg = phi_and_log_gamma(u)
-        return np.sin(phi) * np.exp(-lg) / u
+        return math.sin(phi) * math.exp(-lg) / u
 
     def tail_cos(u):     # multiplies sin(w u)
         phi, lg = phi_and_log_gamma(u)
-        return np.cos(phi) * np.exp(-lg) / u
+        return math.cos(phi) * math.exp(-lg) / u
 
     a = max(1.0, 2.0 * np.pi / w) if w < 2.0 * np.pi else 1.0
     messages = []
