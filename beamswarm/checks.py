@@ -508,6 +508,38 @@ class JointTest:
 #: (``DEFAULT_ALPHA``, the family-wise level of every joint test unless given, lives in
 #: :mod:`beamswarm.defaults` so that the command line can show it without loading numpy.)
 
-__all__ = ["Check", "JointTest", "UnitLaw", "mean_check", "statistic_check", "rounding_tolerance", "holm",
-           "holm_adjusted", "family_level", "check_level", "DEFAULT_ALPHA", "CORRECTION", "PASS", "REJECT",
+class JointVerdict:
+    """The verdict of a result that carries its joint test as ``self.joint`` (a
+    :class:`JointTest`): a comparison, a link report. Adds no fields."""
+
+    __slots__ = ()
+
+    @property
+    def checks(self) -> tuple:
+        """The checks, with their status in the joint test (:class:`Check`)."""
+        return self.joint.checks
+
+    @property
+    def alpha(self) -> float:
+        """Family-wise level of the joint test."""
+        return self.joint.alpha
+
+    @property
+    def consistent(self) -> bool:
+        """No testable check is rejected by Holm at family level ``alpha`` (not-testable checks count
+        neither way; :attr:`verdict` says how many there are)."""
+        return self.joint.consistent
+
+    @property
+    def verdict(self) -> str:
+        """``"CONSISTENT"``, ``"INCONSISTENT"`` or ``"NOT TESTABLE"``."""
+        return self.joint.verdict
+
+    def check(self, quantity: str, component: str = "", time=None) -> Check:
+        """The check of ``quantity[component]`` (:meth:`JointTest.check`)."""
+        return self.joint.check(quantity, component, time)
+
+
+__all__ = ["Check", "JointTest", "JointVerdict", "UnitLaw", "mean_check", "statistic_check", "rounding_tolerance",
+           "holm", "holm_adjusted", "family_level", "check_level", "DEFAULT_ALPHA", "CORRECTION", "PASS", "REJECT",
            "NOT_TESTABLE", "STATUSES", "CONSISTENT", "INCONSISTENT", "UNTESTED", "UNIT_ROUNDOFF"]

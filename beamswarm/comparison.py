@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .checks import DEFAULT_ALPHA, Check, JointTest, UnitLaw, check_level, family_level, mean_check
+from .checks import DEFAULT_ALPHA, Check, JointTest, JointVerdict, UnitLaw, check_level, family_level, mean_check
 from .defaults import SAMPLER
 from .errors import ModelError
 from .exact import (BEST_RESPONSE, GRAPH_EXPLOITABILITY_AGENTS_LIMIT, GRAPH_EXPLOITABILITY_LIMIT, ExactReference,
@@ -80,7 +80,7 @@ def mean_field_value(model, policy_name: str, limit: float):
 
 
 @dataclass(frozen=True, repr=False)
-class Comparison:
+class Comparison(JointVerdict):
     """A Monte Carlo run beside the exact finite-N theory (see :func:`compare`).
 
     Attributes
@@ -116,31 +116,6 @@ class Comparison:
     rounding: object = field(default=None, compare=False)
     tau: float | None = None
     snr_db: float | None = None
-
-    # ------------------------------------------------------------------ verdicts
-    @property
-    def checks(self) -> tuple:
-        """The checks, with their status in the joint test (:class:`beamswarm.checks.Check`)."""
-        return self.joint.checks
-
-    @property
-    def alpha(self) -> float:
-        """Family-wise level of the joint test."""
-        return self.joint.alpha
-
-    @property
-    def consistent(self) -> bool:
-        """No testable check is rejected by Holm at family level ``alpha`` (not-testable checks count
-        neither way; :attr:`verdict` says how many there are)."""
-        return self.joint.consistent
-
-    @property
-    def verdict(self) -> str:
-        """``"CONSISTENT"``, ``"INCONSISTENT"`` or ``"NOT TESTABLE"``."""
-        return self.joint.verdict
-
-    def check(self, quantity: str, component: str = "") -> "Check":
-        return self.joint.check(quantity, component)
 
     # ------------------------------------------------------------------ exports
     def to_dict(self) -> dict:

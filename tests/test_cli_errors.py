@@ -232,12 +232,13 @@ def test_workers_are_at_most_the_cores(capsys, tmp_path):
     one_line(code, err, f"--workers {n}", "CPUs", "--scheduler")
 
 
-def test_the_missing_distributed_extra_is_named(tmp_path):
-    """Without dask.distributed installed, --workers is one line naming the extra (it was a
-    ModuleNotFoundError)."""
+@pytest.mark.parametrize("flag, value", [("--workers", 1), ("--scheduler", "tcp://127.0.0.1:1")])
+def test_the_missing_distributed_extra_is_named(tmp_path, flag, value):
+    """Without dask.distributed installed, --workers and --scheduler are one line naming the extra
+    (a ModuleNotFoundError before)."""
     code, _, err = cli("sweep", PAPER, "--agents", 3, "--replicates", 4, "--steps", 5, "--out", tmp_path / "o",
-                       "--workers", 1, pre="import sys; sys.modules['distributed'] = None; ")
-    one_line(code, err, "--workers", "beamswarm[distributed]")
+                       flag, value, pre="import sys; sys.modules['distributed'] = None; ")
+    one_line(code, err, flag, "beamswarm[distributed]")
 
 
 def test_a_tiny_divergence_is_refused_at_the_model(capsys, tmp_path):

@@ -165,7 +165,8 @@ def test_link_up_p2_is_invariant_under_rotation_and_swap():
 
 @pytest.mark.slow
 def test_link_up_p2_correlated_matches_a_cartesian_3d_quadrature():
-    """Independent of the sine coordinates: nested adaptive quadrature with sqrt limits (2 minutes)."""
+    """Independent of the sine coordinates: nested adaptive quadrature with sqrt limits (the
+    integrand on plain floats: it is called some 10^6 times)."""
     m, S = correlated_pair()
     c = outage_threshold(1.0, 0.5)
     r = math.sqrt(c)
@@ -173,13 +174,19 @@ def test_link_up_p2_correlated_matches_a_cartesian_3d_quadrature():
     mw, Sw = m[:3], S[:3, :3]
     beta = np.linalg.solve(Sw, S[3, :3])
     sd = math.sqrt(S[3, 3] - S[3, :3] @ beta)
-    mv = stats.multivariate_normal(mw, Sw)
+    # the trivariate normal density of (a1, a2, b1) and the conditional law of b2 given them
+    P = np.linalg.inv(Sw).tolist()
+    norm = 1.0 / math.sqrt((2.0 * math.pi) ** 3 * np.linalg.det(Sw))
+    (m1, m2, m3), (g1, g2, g3) = mw.tolist(), beta.tolist()
+    m4, root2 = float(m[3]), math.sqrt(2.0)
 
     def f(b1, a2, a1):
-        w = np.array([a1, a2, b1])
-        mc = m[3] + beta @ (w - mw)
+        d = (a1 - m1, a2 - m2, b1 - m3)
+        q = sum(d[i] * P[i][j] * d[j] for i in range(3) for j in range(3))
+        mc = m4 + g1 * d[0] + g2 * d[1] + g3 * d[2]
         ell = math.sqrt(max(c - b1 * b1, 0.0))
-        return mv.pdf(w) * (special.ndtr((ell - mc) / sd) - special.ndtr((-ell - mc) / sd))
+        mass = 0.5 * (math.erfc(-(ell - mc) / (sd * root2)) - math.erfc(-(-ell - mc) / (sd * root2)))
+        return norm * math.exp(-0.5 * q) * mass
 
     ref = integrate.tplquad(f, -r, r, lambda a1: -math.sqrt(max(c - a1 * a1, 0)),
                             lambda a1: math.sqrt(max(c - a1 * a1, 0)), -r, r, epsabs=1e-11, epsrel=1e-10)[0]

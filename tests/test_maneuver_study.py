@@ -1,8 +1,10 @@
 """Smoke run of analysis/maneuver_link_study.py on scenarios/maneuver.toml at a tiny size (headless)."""
 
 import importlib.util
+import re
 import sys
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -59,3 +61,13 @@ def test_script_at_its_default_sizes_is_not_rejected(study_module, root, tmp_pat
     df = pd.read_csv(out / "table.csv").set_index(["policy", "quantity"])
     assert df.loc[("mfc-feedback", "power_T"), "status"] == "not-testable"
     assert df.loc[("mfc-feedback", "capacity_T"), "status"] == "not-testable"
+    # a tested check has a finite statistic (some were z = nan before)
+    tested = df[df.status != "not-testable"]
+    assert len(tested) and np.isfinite(tested.statistic).all(), tested
+    # the README's account of this run is the report's: its counts of tested checks per policy
+    readme = (root / "README.md").read_text()
+    for policy in ("mfg-feedback", "mfc-feedback"):
+        found = re.search(rf"- {policy}: CONSISTENT, (\d+) not testable \((\d+) tested, 0 rejected\)", text)
+        assert found, text
+        untested, tested = map(int, found.groups())
+        assert f"`{policy}`: {tested} of {tested + untested} tested" in readme

@@ -33,8 +33,9 @@ AGENTS = (2, 3, 5, 8)
 INFO = ("closed-loop", "open-loop")
 #: Every shipped scenario on the complete graph (paper_ring below), as shipped ...
 SHIPPED = ("scalar", "consensus", "paper", "shared_los", "azel", "maneuver", "systemic_risk")
-#: ... and with its common noise toggled: added to the paper model, removed from the shared LoS.
-TOGGLED = ("paper+common", "shared_los-common")
+#: ... and with its common noise toggled: added to the paper model, removed from the shared LoS and
+#: from the time-varying manoeuvre.
+TOGGLED = ("paper+common", "shared_los-common", "maneuver-common")
 
 
 def _model(name):
@@ -44,6 +45,9 @@ def _model(name):
     if name == "shared_los-common":
         m = scenario_model("shared_los")
         return m.replace(D0=np.zeros((2, 1)), name="shared_los-common")
+    if name == "maneuver-common":
+        m = scenario_model("maneuver")
+        return m.replace(D0=np.zeros(np.shape(m.D0)), name="maneuver-common")
     return scenario_model(name)
 
 

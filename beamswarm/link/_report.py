@@ -40,7 +40,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..checks import DEFAULT_ALPHA, JointTest, UnitLaw, check_level, family_level, mean_check, rounding_tolerance
+from ..checks import (DEFAULT_ALPHA, JointTest, JointVerdict, UnitLaw, check_level, family_level, mean_check,
+                      rounding_tolerance)
 from ..errors import ModelError, SolverError
 from ..exact import exact_reference
 from ..policy import resolve_policy
@@ -368,7 +369,7 @@ def _metric_checks(model, exact, per_rep, vals, errs, *, index, times, metrics, 
 
 
 @dataclass(frozen=True)
-class LinkReport:
+class LinkReport(JointVerdict):
     """Link metrics of one policy: Monte Carlo and exact, over time and averaged (:func:`link_report`).
 
     Attributes
@@ -423,25 +424,6 @@ class LinkReport:
         """What each metric is (:data:`METRIC_DESCRIPTIONS`)."""
         return dict(METRIC_DESCRIPTIONS)
 
-    @property
-    def checks(self) -> tuple:
-        return self.joint.checks
-
-    @property
-    def alpha(self) -> float:
-        return self.joint.alpha
-
-    @property
-    def consistent(self) -> bool:
-        """No testable check rejected (Holm at family level ``alpha``)."""
-        return self.joint.consistent
-
-    @property
-    def verdict(self) -> str:
-        return self.joint.verdict
-
-    def check(self, quantity: str):
-        return self.joint.check(quantity)
 
     def to_dict(self) -> dict:
         """Plain values: the settings, one entry per check, and the verdict."""

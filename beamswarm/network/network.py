@@ -376,23 +376,19 @@ MAX_EDGE_FILE_BYTES = 1 << 28
 def _edge_file_text(path, label) -> str:
     """The text of an edge file: a regular file of at most :data:`MAX_EDGE_FILE_BYTES`, UTF-8 (a BOM is
     dropped)."""
-    import stat
+    from .._files import NOT_REGULAR, TOO_LARGE, FileProblem, read_small_file
 
     try:
-        st = path.stat()
-    except OSError as exc:
-        raise ModelError(f"network '{label}': cannot read {path}: {exc.strerror or exc}") from None
-    if not stat.S_ISREG(st.st_mode):
-        kind = "a folder" if stat.S_ISDIR(st.st_mode) else "a device, pipe or socket"
-        raise ModelError(f"network '{label}': {path} is not a regular file ({kind}); give a CSV edge list")
-    try:
-        with path.open("rb") as fh:
-            raw = fh.read(MAX_EDGE_FILE_BYTES + 1)
-    except OSError as exc:
-        raise ModelError(f"network '{label}': cannot read {path}: {exc.strerror or exc}") from None
-    if len(raw) > MAX_EDGE_FILE_BYTES:
-        raise ModelError(f"network '{label}': {path} is larger than {MAX_EDGE_FILE_BYTES} bytes (about 20 million "
-                         f"edges); build a graph that large in Python and pass its adjacency matrix")
+        raw = read_small_file(path, MAX_EDGE_FILE_BYTES)
+    except FileProblem as exc:
+        if exc.kind == NOT_REGULAR:
+            raise ModelError(f"network '{label}': {path} is not a regular file ({exc.detail}); give a CSV edge "
+                             f"list") from None
+        if exc.kind == TOO_LARGE:
+            raise ModelError(f"network '{label}': {path} is larger than {MAX_EDGE_FILE_BYTES} bytes (about 20 "
+                             f"million edges); build a graph that large in Python and pass its adjacency matrix"
+                             ) from None
+        raise ModelError(f"network '{label}': cannot read {path}: {exc.detail}") from None
     try:
         return raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:

@@ -62,27 +62,22 @@ def read_scheduler_file(path) -> dict:
     """The JSON object a dask scheduler wrote with ``--scheduler-file``, checked: a regular file of at
     most :data:`MAX_SCHEDULER_FILE_BYTES`, UTF-8 JSON, an object whose ``address`` is a string."""
     import json
-    import os
-    import stat
+
+    from .._files import MISSING, NOT_REGULAR, TOO_LARGE, FileProblem, read_small_file
 
     flag = f"--scheduler-file {path}"
     try:
-        st = os.stat(path)
-    except FileNotFoundError:
-        raise SweepError(f"{flag}: no such file (the scheduler writes it with --scheduler-file)") from None
-    except OSError as exc:
-        raise SweepError(f"{flag}: cannot read it ({exc.strerror or exc})") from None
-    if not stat.S_ISREG(st.st_mode):
-        kind = "a folder" if stat.S_ISDIR(st.st_mode) else "a device, pipe or socket"
-        raise SweepError(f"{flag}: not a regular file ({kind}); give the JSON file the scheduler wrote")
-    try:
-        with open(path, "rb") as fh:
-            raw = fh.read(MAX_SCHEDULER_FILE_BYTES + 1)
-    except OSError as exc:
-        raise SweepError(f"{flag}: cannot read it ({exc.strerror or exc})") from None
-    if len(raw) > MAX_SCHEDULER_FILE_BYTES:
-        raise SweepError(f"{flag}: larger than {MAX_SCHEDULER_FILE_BYTES} bytes; a scheduler file is a few hundred "
-                         f"bytes of JSON")
+        raw = read_small_file(path, MAX_SCHEDULER_FILE_BYTES)
+    except FileProblem as exc:
+        if exc.kind == MISSING:
+            raise SweepError(f"{flag}: no such file (the scheduler writes it with --scheduler-file)") from None
+        if exc.kind == NOT_REGULAR:
+            raise SweepError(f"{flag}: not a regular file ({exc.detail}); give the JSON file the scheduler wrote"
+                             ) from None
+        if exc.kind == TOO_LARGE:
+            raise SweepError(f"{flag}: larger than {MAX_SCHEDULER_FILE_BYTES} bytes; a scheduler file is a few "
+                             f"hundred bytes of JSON") from None
+        raise SweepError(f"{flag}: cannot read it ({exc.detail})") from None
     try:
         data = json.loads(raw.decode("utf-8"))
     except (UnicodeDecodeError, ValueError) as exc:
