@@ -292,14 +292,14 @@ def begin_step(model, plan, batch, step, dW0, draw, r0, r1):
     """First half of step ``step`` of replicates ``r0..r1-1`` (those with ``status < 0``): stage
     costs at ``t_step``, save-time moments, the bulk's affine coefficients ``c`` (and the twins'
     ``cy``) and the next shifts. ``dW0[r, draw]`` is the common-noise draw of the step."""
-    own, mats, n, q0 = model.own, step_mats(model, plan, step), model.n, model.q0
+    own, n = model.own, model.n
     st, work, vec, status = batch.st, batch.work, batch.vec, batch.status
     coupling, dt = plan.coupling, plan.dt
     no = own.shape[0]
     o_xa, o_ya, o_mf, o_ref, o_s1, o_s2, o_ry, o_t1, o_t2, o_acc = st_offsets(n, no)
     o_c, o_cy, o_rn, o_ryn, o_xb, _oth = work_offsets(n, no)
     w = model.width
-    xr, xbr, tmp = V_XR * w, V_XBR * w, V_TMP * w
+    xr, xbr = V_XR * w, V_XBR * w
     nb = plan.n_agents - 1.0
     half = 0.5 * dt
     _references(model, plan, batch, r0, r1)
@@ -324,30 +324,36 @@ def begin_step(model, plan, batch, step, dW0, draw, r0, r1):
             o = own[j]
             vec[r, xr + o] = 0.0
             vec[r, xbr + o] = (nb * st[r, o_ref + j] + st[r, o_s1 + j] + st[r, o_xa + o]) / nb
-    _drift(model, plan, step, 0, vec, xr, vec, xbr, vec, tmp, r0, r1, status)
+    _affine_step(model, plan, batch, step, dW0, draw, vec, xbr, o_c, o_rn, o_ref, o_s1, r0, r1)
+    if coupling:
+        _affine_step(model, plan, batch, step, dW0, draw, st, o_mf, o_cy, o_ryn, o_ry, o_t1, r0, r1)
+    theta_shared(model, batch, r0, r1)
+
+
+@kernel
+def _affine_step(model, plan, batch, step, dW0, draw, bv, bo, o_c, o_rn, o_ref, o_s, r0, r1):
+    """The bulk's affine coefficients of step ``step``: ``c = dt (A 0 + B u(0, xbar) + Gamma
+    xbar) + D0 dW0`` on the own rows into ``work[r, o_c:]`` (``x`` is ``V_XR``, zero on the own
+    rows; ``xbar = bv[r, bo:]``), and the next reference ``ref + s / (N - 1)`` from ``st[r,
+    o_ref:]`` and ``st[r, o_s:]`` into ``work[r, o_rn:]``. Called for the population (``xbar`` the
+    others' mean) and for the twins (``xbar`` the mean field)."""
+    own, mats, q0 = model.own, step_mats(model, plan, step), model.q0
+    st, work, vec, status = batch.st, batch.work, batch.vec, batch.status
+    w = model.width
+    xr, tmp = V_XR * w, V_TMP * w
+    nb = plan.n_agents - 1.0
+    dt = plan.dt
+    _drift(model, plan, step, 0, vec, xr, bv, bo, vec, tmp, r0, r1, status)
     for r in range(r0, r1):
         if status[r] >= 0:
             continue
-        for j in range(no):
+        for j in range(own.shape[0]):
             o = own[j]
             v = dt * vec[r, tmp + o]
             for l in range(q0):
                 v += mats[MAT_D0, o, l] * dW0[r, draw, l]
             work[r, o_c + j] = v
-            work[r, o_rn + j] = st[r, o_ref + j] + st[r, o_s1 + j] / nb
-    if coupling:
-        _drift(model, plan, step, 0, vec, xr, st, o_mf, vec, tmp, r0, r1, status)
-        for r in range(r0, r1):
-            if status[r] >= 0:
-                continue
-            for j in range(no):
-                o = own[j]
-                v = dt * vec[r, tmp + o]
-                for l in range(q0):
-                    v += mats[MAT_D0, o, l] * dW0[r, draw, l]
-                work[r, o_cy + j] = v
-                work[r, o_ryn + j] = st[r, o_ry + j] + st[r, o_t1 + j] / nb
-    theta_shared(model, batch, r0, r1)
+            work[r, o_rn + j] = st[r, o_ref + j] + st[r, o_s + j] / nb
 
 
 @kernel
