@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 
 from ..errors import SimulationError
 from ..defaults import DEFAULT_ALPHA, POLICIES
@@ -63,7 +62,7 @@ def run(args):
                          steps=simulation_steps(args.steps, scenario), tau=args.threshold, snr_db=args.snr_db,
                          time_points=args.time_points,
                          rng=args.seed if args.seed is not None else scenario.run.get("seed"),
-                         threads=args.threads or os.cpu_count() or 1, alpha=args.alpha)
+                         threads=args.threads, alpha=args.alpha)
     written = None
     if plot_path is not None:
         import matplotlib

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 
 from ..errors import SimulationError
 from ..defaults import DEFAULT_ALPHA, NASH_POLICIES, POLICIES
@@ -72,7 +71,7 @@ def run(args):
                   steps=simulation_steps(args.steps, scenario),
                   rng=args.seed if args.seed is not None else scenario.run.get("seed"),
                   deviator=BEST_RESPONSE if best else None, coupling=args.coupling,
-                  threads=args.threads or os.cpu_count() or 1,
+                  threads=args.threads,
                   alpha=DEFAULT_ALPHA if args.alpha is None else args.alpha, progress=True, tau=args.threshold,
                   snr_db=args.snr_db, network=args.network if args.network is not None else scenario.network,
                   sampler=args.sampler)

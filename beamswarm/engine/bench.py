@@ -54,7 +54,7 @@ from ..policy import build_policy
 from . import _kernels, _normal
 from ._normal import fill_standard_normal, lanes_state, sfc64_state
 from ._rng import CHUNK
-from .simulation import simulate
+from .simulation import resolve_threads, simulate
 
 DEFAULT_AGENTS = BENCH_AGENTS
 #: Interaction graphs benchmarked beside the complete graph, and at which N.
@@ -344,7 +344,7 @@ def run_bench(*, agents=DEFAULT_AGENTS, steps=DEFAULT_STEPS, threads=None, numpy
     startup : bool
         Also time fresh processes (:func:`startup_times`, :func:`first_call_overhead`).
     """
-    threads = threads or os.cpu_count() or 1
+    threads = resolve_threads(threads)
     models = paper_models() if models is None else models
     networks = DEFAULT_NETWORKS if networks is None else networks
     say = progress or (lambda text: None)

@@ -295,6 +295,10 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
     S = plan.n_saves
     keep_paths = R * S * plan.grid_width <= _PATH_LIMIT
     block = R if keep_paths else max(1, _PATH_LIMIT // (S * plan.grid_width))
+    def whole_replicates(count):
+        """Whether ``count`` replicates run as whole-replicate batches (else chunked, one by one)."""
+        return plan.nchunks == 1 or count >= 4 * threads or injected
+
     def side_by_side(count):
         """Whether ``count`` chunked replicates run one per thread (else each split over the threads)."""
         return net is None and threads > 1 and count >= threads
@@ -302,7 +306,7 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
     compile_times = {}
     if not _warm.inside:  # the first call of each kind of run, timed apart (compile or cache load)
         for size in sorted({min(R, block), R % block or block}):
-            chunked = not (plan.nchunks == 1 or size >= 4 * threads or injected)
+            chunked = not whole_replicates(size)
             key = _warm.kind_key(plan, net is not None, chunked, chunked and (threads == 1 or side_by_side(size)))
             tiny = _warm.tiny_sizes(chunked, net is not None)
             tiny_net = None if net is None else _warm.tiny_network()
@@ -330,7 +334,7 @@ def simulate(model, policy, *, n_agents, replicates, steps=None, rng=None, threa
         for s_lo in range(0, R, block):
             s_hi = min(R, s_lo + block)
             store = new_store(s_hi - s_lo)
-            if plan.nchunks == 1 or s_hi - s_lo >= 4 * threads or injected:
+            if whole_replicates(s_hi - s_lo):
                 run_replicates(plan, streams_of, s_lo, s_hi, store, pool, threads, tick)
             elif side_by_side(s_hi - s_lo):
                 # one replicate per thread, its chunks in turn: no barrier between threads (a
